@@ -1,0 +1,116 @@
+"""The generated API is fresh, and messages convert to value types and back with validation."""
+
+import filecmp
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scgrasp import convert
+from scgrasp.api.v1 import types_pb2 as pb
+from scgrasp.errors import InvalidArgument
+from scgrasp.geometry import look_at
+from scgrasp.types import Camera, CameraIntrinsics, Grasp, PointCloud, RGBDFrame
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_generated_code_is_not_stale(tmp_path):
+    subprocess.run(
+        [sys.executable, str(ROOT / "tools/codegen.py"), "--out", str(tmp_path)],
+        check=True,
+        capture_output=True,
+    )
+    fresh = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file())
+    committed = sorted(
+        p.relative_to(ROOT)
+        for p in (ROOT / "scgrasp/api").rglob("*")
+        if p.is_file() and "__pycache__" not in p.parts
+    )
+    assert fresh == committed, "run `make codegen`: the set of generated files changed"
+    stale = [str(p) for p in fresh if not filecmp.cmp(tmp_path / p, ROOT / p, shallow=False)]
+    assert not stale, f"run `make codegen`: stale generated files {stale}"
+
+
+def test_tensor_round_trip_and_checks():
+    a = np.arange(24, dtype=np.float32).reshape(2, 3, 4)
+    t = convert.to_tensor(a)
+    np.testing.assert_array_equal(convert.from_tensor(t, "x"), a)
+    with pytest.raises(InvalidArgument, match="x.data"):
+        convert.from_tensor(pb.Tensor(dtype="float32", shape=[2, 2], data=b"\0" * 12), "x")
+    with pytest.raises(InvalidArgument, match="x.dtype"):
+        convert.from_tensor(pb.Tensor(dtype="object", shape=[1], data=b"\0"), "x")
+    with pytest.raises(InvalidArgument, match="x.shape"):
+        convert.from_tensor(t, "x", ndim=2)
+
+
+def _frame(h=48, w=64):
+    cam = Camera(CameraIntrinsics(w, h, 60.0, 60.0, w / 2, h / 2), look_at([1, 0, 0.5], [0, 0, 0]))
+    rgb = np.zeros((h, w, 3), np.uint8)
+    depth = np.full((h, w), 0.8, np.float32)
+    return RGBDFrame(rgb, depth, cam)
+
+
+def test_frame_round_trip_and_bad_frames():
+    f = _frame()
+    msg = convert.to_frame(f)
+    back = convert.from_frame(msg, "frame")
+    np.testing.assert_allclose(back.camera.camera_to_world, f.camera.camera_to_world, atol=1e-9)
+    np.testing.assert_array_equal(back.depth, f.depth)
+
+    bad = pb.RGBDFrame()
+    bad.CopyFrom(msg)
+    bad.depth.CopyFrom(convert.to_tensor(np.ones((10, 10), np.float32)))
+    with pytest.raises(InvalidArgument, match=r"frame\.depth"):
+        convert.from_frame(bad, "frame")
+
+    bad.CopyFrom(msg)
+    bad.depth.CopyFrom(convert.to_tensor(np.full((48, 64), np.nan, np.float32)))
+    with pytest.raises(InvalidArgument, match="no valid depth"):
+        convert.from_frame(bad, "frame")
+
+    bad.CopyFrom(msg)
+    bad.camera.intrinsics.fx = 0.0
+    with pytest.raises(InvalidArgument, match=r"camera\.intrinsics\.fx"):
+        convert.from_frame(bad, "frame")
+
+
+def test_pose_validation():
+    p = convert.to_pose(np.eye(4))
+    p.orientation.w = 2.0
+    with pytest.raises(InvalidArgument, match="norm"):
+        convert.from_pose(p, "g.pose")
+    p.orientation.w = float("nan")
+    with pytest.raises(InvalidArgument, match="g.pose.orientation"):
+        convert.from_pose(p, "g.pose")
+
+
+def test_cloud_limits():
+    pts = np.random.default_rng(0).normal(size=(100, 3)).astype(np.float32)
+    msg = convert.to_cloud(PointCloud(pts, normals=pts / np.linalg.norm(pts, axis=1)[:, None]))
+    assert convert.from_cloud(msg, "c").normals.shape == (100, 3)
+    with pytest.raises(InvalidArgument, match="at least 200"):
+        convert.from_cloud(msg, "c", min_points=200)
+    with pytest.raises(InvalidArgument, match="exceed"):
+        convert.from_cloud(msg, "c", max_points=50)
+    pts[3, 1] = np.nan
+    with pytest.raises(InvalidArgument, match="NaN"):
+        convert.from_cloud(convert.to_cloud(PointCloud(pts)), "c")
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_mask_rle_round_trip(seed):
+    rng = np.random.default_rng(seed)
+    m = rng.random((37, 53)) < 0.3
+    m[0, 0] = bool(seed % 2)
+    np.testing.assert_array_equal(convert.decode_mask(convert.encode_mask(m)), m)
+
+
+def test_grasp_round_trip():
+    pose = look_at([0.5, 0, 0.3], [0.5, 0, 0.0], up=(1, 0, 0))
+    g = Grasp(pose, 0.05, 0.7)
+    back = convert.from_grasp(convert.to_grasp(g), "g")
+    np.testing.assert_allclose(back.pose, pose, atol=1e-9)
+    assert back.width == pytest.approx(0.05) and back.gripper == "franka"
