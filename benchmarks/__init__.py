@@ -1,0 +1,1 @@
+"""The `bench` commands: python -m benchmarks <name> (see benchmarks/README.md)."""

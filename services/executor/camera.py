@@ -1,0 +1,255 @@
+"""A static RealSense D435i-like RGB-D camera rendered with PyBullet's TinyRenderer.
+
+Conventions: pixel (u, v) = (column, row), origin at the top-left corner of the image; pixel
+centres at (u + 0.5, v + 0.5). Camera frame is OpenCV's (x right, y down, z forward), and the
+extrinsic ``cam_to_world`` is a (4, 4) camera-to-world transform (``scgrasp.geometry.look_at``).
+Depth is metric z-depth in metres along the camera's +z (not the ray length).
+
+Intrinsics choice: square pixels, fx = fy = 615 px at 640x480, cx = 320, cy = 240 (the D435i's
+colour stream at 640x480 has fx ~ 615 and square pixels; its 69 deg HFOV applies to the 16:9
+1920x1080 mode, and fitting HFOV = 69 deg at 4:3 would need non-square pixels). FOV:
+55.0 deg horizontal x 42.6 deg vertical.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet
+from scipy import ndimage
+
+from scgrasp.geometry import look_at
+
+#: Default eye and look-at point (world, m): front-top view of the workspace from +x.
+DEFAULT_EYE: tuple[float, float, float] = (1.15, 0.0, 0.55)
+DEFAULT_TARGET: tuple[float, float, float] = (0.52, 0.0, 0.05)
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    """Pinhole intrinsics in pixels (no distortion).
+
+    Attributes:
+        width: image columns.
+        height: image rows.
+        fx, fy: focal lengths in px.
+        cx, cy: principal point in px (continuous coordinates, top-left corner = (0, 0)).
+    """
+
+    width: int = 640
+    height: int = 480
+    fx: float = 615.0
+    fy: float = 615.0
+    cx: float = 320.0
+    cy: float = 240.0
+
+    @property
+    def K(self) -> np.ndarray:
+        """(3, 3) camera matrix."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def fov_deg(self) -> tuple[float, float]:
+        """(horizontal, vertical) field of view in degrees."""
+        return (math.degrees(2 * math.atan(self.width / (2 * self.fx))),
+                math.degrees(2 * math.atan(self.height / (2 * self.fy))))
+
+    def scaled(self, factor: float) -> CameraIntrinsics:
+        """The same camera at ``factor`` times the resolution (e.g. 0.25 for 160x120)."""
+        return CameraIntrinsics(round(self.width * factor), round(self.height * factor),
+                                self.fx * factor, self.fy * factor, self.cx * factor,
+                                self.cy * factor)
+
+
+def default_extrinsics() -> np.ndarray:
+    """(4, 4) camera-to-world pose: eye ``DEFAULT_EYE`` looking at ``DEFAULT_TARGET``."""
+    return look_at(DEFAULT_EYE, DEFAULT_TARGET)
+
+
+@dataclass(frozen=True)
+class DepthNoise:
+    """D435-like depth noise. All draws come from the rng passed to ``apply``.
+
+    Attributes:
+        axial_coeff: axial sigma = axial_coeff * z^2 (1/m); 0.003 gives 1.5 mm at 0.7 m.
+        axial_min: floor on the axial sigma in m.
+        edge_jump: m; neighbouring depths differing by more than this (plus 2% of z) form an edge.
+        edge_max_width: px; dropouts reach up to this distance from an edge, the width varying
+            smoothly along the edge (a 1/16-resolution random field).
+        edge_drop_prob: probability that a pixel within its local width is dropped.
+        random_drop: fraction of pixels dropped independently anywhere.
+        max_range: m; depths beyond it are missing.
+    """
+
+    axial_coeff: float = 0.003
+    axial_min: float = 0.0003
+    edge_jump: float = 0.01
+    edge_max_width: float = 3.0
+    edge_drop_prob: float = 0.7
+    random_drop: float = 0.002
+    max_range: float = 3.0
+
+    def apply(self, depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Noisy copy of a (H, W) float32 metric depth image (NaN = missing stays missing)."""
+        z = depth.astype(np.float64)
+        h, w = z.shape
+        valid = np.isfinite(z)
+        zf = np.where(valid, z, 0.0)
+        sigma = np.maximum(self.axial_coeff * zf**2, self.axial_min)
+        noisy = zf + sigma * rng.standard_normal((h, w))
+        # depth discontinuities (missing pixels next to valid ones count as edges too)
+        big = np.where(valid, zf, 1e3)
+        edge = np.zeros((h, w), bool)
+        for axis in (0, 1):
+            d = np.abs(np.diff(big, axis=axis))
+            thr = self.edge_jump + 0.02 * np.minimum(
+                np.take(big, range(big.shape[axis] - 1), axis=axis),
+                np.take(big, range(1, big.shape[axis]), axis=axis))
+            jump = d > thr
+            if axis == 0:
+                edge[:-1] |= jump
+                edge[1:] |= jump
+            else:
+                edge[:, :-1] |= jump
+                edge[:, 1:] |= jump
+        drop = rng.random((h, w)) < self.random_drop
+        if edge.any():
+            dist = ndimage.distance_transform_edt(~edge)
+            coarse = rng.random((max(2, h // 16), max(2, w // 16)))
+            width = ndimage.zoom(coarse, (h / coarse.shape[0], w / coarse.shape[1]), order=1)
+            width = width[:h, :w] * self.edge_max_width
+            near = dist <= width
+            drop |= near & (rng.random((h, w)) < self.edge_drop_prob)
+        out = noisy.astype(np.float32)
+        out[~valid | drop | (noisy > self.max_range) | (noisy <= 0)] = np.nan
+        return out
+
+
+@dataclass
+class Frame:
+    """One RGB-D frame.
+
+    Attributes:
+        rgb: (H, W, 3) uint8.
+        depth: (H, W) float32 metric z-depth in m; NaN = missing (no return, out of range or
+            dropped by the noise model).
+        seg: (H, W) int32 PyBullet body id seen at each pixel; -1 for background AND the table
+            (other bodies, e.g. the robot, keep their ids).
+        intrinsics: the camera intrinsics.
+        cam_to_world: (4, 4) OpenCV camera-to-world pose.
+        noise: whether ``depth`` carries the noise model.
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    seg: np.ndarray
+    intrinsics: CameraIntrinsics
+    cam_to_world: np.ndarray
+    noise: bool = False
+
+
+@dataclass
+class Camera:
+    """A static camera.
+
+    Attributes:
+        intrinsics: pinhole intrinsics.
+        cam_to_world: (4, 4) OpenCV camera-to-world pose (default ``default_extrinsics()``).
+        near, far: clip planes in m for the renderer (depth beyond ``far`` is missing).
+        noise_model: used when ``render(..., noise=True)``.
+        light_direction: world direction towards the light for TinyRenderer shading.
+    """
+
+    intrinsics: CameraIntrinsics = field(default_factory=CameraIntrinsics)
+    cam_to_world: np.ndarray = field(default_factory=default_extrinsics)
+    near: float = 0.05
+    far: float = 3.0
+    noise_model: DepthNoise = field(default_factory=DepthNoise)
+    light_direction: tuple[float, float, float] = (0.6, 0.3, 1.0)
+
+    def view_matrix(self) -> list[float]:
+        """PyBullet view matrix (16 floats, column-major): world -> OpenGL camera frame."""
+        gl = self.cam_to_world @ np.diag([1.0, -1.0, -1.0, 1.0])
+        return np.linalg.inv(gl).flatten(order="F").tolist()
+
+    def projection_matrix(self, intrinsics: CameraIntrinsics | None = None) -> list[float]:
+        """PyBullet projection matrix (16 floats, column-major) matching the intrinsics,
+        principal point included."""
+        k = intrinsics or self.intrinsics
+        n, f = self.near, self.far
+        m = np.array([
+            [2 * k.fx / k.width, 0.0, 1.0 - 2 * k.cx / k.width, 0.0],
+            [0.0, 2 * k.fy / k.height, 2 * k.cy / k.height - 1.0, 0.0],
+            [0.0, 0.0, -(f + n) / (f - n), -2 * f * n / (f - n)],
+            [0.0, 0.0, -1.0, 0.0],
+        ])
+        return m.flatten(order="F").tolist()
+
+    def render(self, world, noise: bool = False, rng: np.random.Generator | None = None,
+               intrinsics: CameraIntrinsics | None = None) -> Frame:
+        """Render a frame of ``world`` (a ``World``; its client and table id are used).
+
+        Args:
+            world: the world to render.
+            noise: apply ``noise_model`` to the depth (then ``rng`` is required).
+            rng: numpy Generator for the noise draws.
+            intrinsics: render at other intrinsics (e.g. ``self.intrinsics.scaled(0.25)``).
+
+        Returns:
+            the ``Frame``; ~100 ms at 640x480 on these CPUs.
+        """
+        k = intrinsics or self.intrinsics
+        if noise and rng is None:
+            raise ValueError("noise=True needs an rng")
+        _, _, img, dbuf, seg = world.client.getCameraImage(
+            k.width, k.height, viewMatrix=self.view_matrix(),
+            projectionMatrix=self.projection_matrix(k), renderer=pybullet.ER_TINY_RENDERER,
+            shadow=0, lightDirection=list(self.light_direction))
+        img = np.asarray(img, dtype=np.uint8).reshape(k.height, k.width, 4)
+        d = np.asarray(dbuf, dtype=np.float64).reshape(k.height, k.width)
+        z = self.far * self.near / (self.far - (self.far - self.near) * d)
+        depth = z.astype(np.float32)
+        depth[d >= 1.0 - 1e-7] = np.nan
+        seg = np.asarray(seg, dtype=np.int32).reshape(k.height, k.width)
+        seg = np.where(seg == world.table_id, -1, seg).astype(np.int32)
+        if noise:
+            depth = self.noise_model.apply(depth, rng)
+        return Frame(img[..., :3].copy(), depth, seg, k, self.cam_to_world.copy(), noise)
+
+
+def backproject(depth: np.ndarray, intrinsics: CameraIntrinsics, cam_to_world: np.ndarray,
+                mask: np.ndarray | None = None) -> np.ndarray:
+    """World points of the valid depth pixels.
+
+    Args:
+        depth: (H, W) metric z-depth in m (NaN or <= 0 = missing).
+        intrinsics: the camera intrinsics.
+        cam_to_world: (4, 4) OpenCV camera-to-world pose.
+        mask: optional (H, W) bool; only these pixels.
+
+    Returns:
+        (N, 3) float64 world points, row-major pixel order; pixel centres
+        x = (u + 0.5 - cx) / fx * z, y = (v + 0.5 - cy) / fy * z.
+    """
+    k = intrinsics
+    ok = np.isfinite(depth) & (depth > 0)
+    if mask is not None:
+        ok &= mask.astype(bool)
+    v, u = np.nonzero(ok)
+    z = depth[v, u].astype(np.float64)
+    pts = np.stack([(u + 0.5 - k.cx) / k.fx * z, (v + 0.5 - k.cy) / k.fy * z, z], axis=1)
+    return pts @ cam_to_world[:3, :3].T + cam_to_world[:3, 3]
+
+
+def pixel_rays(intrinsics: CameraIntrinsics, cam_to_world: np.ndarray) -> np.ndarray:
+    """(H, W, 6) world rays (origin, direction with unit camera-z component) through pixel centres,
+    as Open3D's ``RaycastingScene.cast_rays`` takes them; the hit distance ``t_hit`` is then the
+    z-depth."""
+    k = intrinsics
+    u, v = np.meshgrid(np.arange(k.width) + 0.5, np.arange(k.height) + 0.5)
+    d_cam = np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones_like(u)], axis=-1)
+    d_world = d_cam @ cam_to_world[:3, :3].T
+    origin = np.broadcast_to(cam_to_world[:3, 3], d_world.shape)
+    return np.concatenate([origin, d_world], axis=-1)
