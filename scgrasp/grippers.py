@@ -75,9 +75,9 @@ FRANKA = GripperSpec(
     name="franka",
     max_width=0.078,
     tcp_offset=0.105,
-    finger_size=(0.02, 0.02, 0.054),
+    finger_size=(0.02, 0.02, 0.050),
     finger_tip_depth=0.011,
-    palm_size=(0.06, 0.21, 0.06),
+    palm_size=(0.21, 0.065, 0.06),
     hand_yaw=np.pi / 2.0,
 )
 

@@ -53,14 +53,21 @@ class CameraIntrinsics:
     @property
     def fov_deg(self) -> tuple[float, float]:
         """(horizontal, vertical) field of view in degrees."""
-        return (math.degrees(2 * math.atan(self.width / (2 * self.fx))),
-                math.degrees(2 * math.atan(self.height / (2 * self.fy))))
+        return (
+            math.degrees(2 * math.atan(self.width / (2 * self.fx))),
+            math.degrees(2 * math.atan(self.height / (2 * self.fy))),
+        )
 
     def scaled(self, factor: float) -> CameraIntrinsics:
         """The same camera at ``factor`` times the resolution (e.g. 0.25 for 160x120)."""
-        return CameraIntrinsics(round(self.width * factor), round(self.height * factor),
-                                self.fx * factor, self.fy * factor, self.cx * factor,
-                                self.cy * factor)
+        return CameraIntrinsics(
+            round(self.width * factor),
+            round(self.height * factor),
+            self.fx * factor,
+            self.fy * factor,
+            self.cx * factor,
+            self.cy * factor,
+        )
 
 
 def default_extrinsics() -> np.ndarray:
@@ -106,7 +113,8 @@ class DepthNoise:
             d = np.abs(np.diff(big, axis=axis))
             thr = self.edge_jump + 0.02 * np.minimum(
                 np.take(big, range(big.shape[axis] - 1), axis=axis),
-                np.take(big, range(1, big.shape[axis]), axis=axis))
+                np.take(big, range(1, big.shape[axis]), axis=axis),
+            )
             jump = d > thr
             if axis == 0:
                 edge[:-1] |= jump
@@ -179,16 +187,23 @@ class Camera:
         principal point included."""
         k = intrinsics or self.intrinsics
         n, f = self.near, self.far
-        m = np.array([
-            [2 * k.fx / k.width, 0.0, 1.0 - 2 * k.cx / k.width, 0.0],
-            [0.0, 2 * k.fy / k.height, 2 * k.cy / k.height - 1.0, 0.0],
-            [0.0, 0.0, -(f + n) / (f - n), -2 * f * n / (f - n)],
-            [0.0, 0.0, -1.0, 0.0],
-        ])
+        m = np.array(
+            [
+                [2 * k.fx / k.width, 0.0, 1.0 - 2 * k.cx / k.width, 0.0],
+                [0.0, 2 * k.fy / k.height, 2 * k.cy / k.height - 1.0, 0.0],
+                [0.0, 0.0, -(f + n) / (f - n), -2 * f * n / (f - n)],
+                [0.0, 0.0, -1.0, 0.0],
+            ]
+        )
         return m.flatten(order="F").tolist()
 
-    def render(self, world, noise: bool = False, rng: np.random.Generator | None = None,
-               intrinsics: CameraIntrinsics | None = None) -> Frame:
+    def render(
+        self,
+        world,
+        noise: bool = False,
+        rng: np.random.Generator | None = None,
+        intrinsics: CameraIntrinsics | None = None,
+    ) -> Frame:
         """Render a frame of ``world`` (a ``World``; its client and table id are used).
 
         Args:
@@ -204,9 +219,14 @@ class Camera:
         if noise and rng is None:
             raise ValueError("noise=True needs an rng")
         _, _, img, dbuf, seg = world.client.getCameraImage(
-            k.width, k.height, viewMatrix=self.view_matrix(),
-            projectionMatrix=self.projection_matrix(k), renderer=pybullet.ER_TINY_RENDERER,
-            shadow=0, lightDirection=list(self.light_direction))
+            k.width,
+            k.height,
+            viewMatrix=self.view_matrix(),
+            projectionMatrix=self.projection_matrix(k),
+            renderer=pybullet.ER_TINY_RENDERER,
+            shadow=0,
+            lightDirection=list(self.light_direction),
+        )
         img = np.asarray(img, dtype=np.uint8).reshape(k.height, k.width, 4)
         d = np.asarray(dbuf, dtype=np.float64).reshape(k.height, k.width)
         z = self.far * self.near / (self.far - (self.far - self.near) * d)
@@ -219,8 +239,12 @@ class Camera:
         return Frame(img[..., :3].copy(), depth, seg, k, self.cam_to_world.copy(), noise)
 
 
-def backproject(depth: np.ndarray, intrinsics: CameraIntrinsics, cam_to_world: np.ndarray,
-                mask: np.ndarray | None = None) -> np.ndarray:
+def backproject(
+    depth: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    cam_to_world: np.ndarray,
+    mask: np.ndarray | None = None,
+) -> np.ndarray:
     """World points of the valid depth pixels.
 
     Args:

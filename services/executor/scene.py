@@ -52,7 +52,11 @@ CLUTTER_BANDS: dict[str, tuple[float, float]] = {
 LAYOUT_A_OTHERS: tuple[str, ...] = ("apple", "bottle", "bowl", "hammer")
 LAYOUT_B_TARGETS: tuple[str, ...] = ("hammer", "bowl", "apple", "bottle")
 LAYOUT_B_DISTRACTORS: tuple[tuple[str, str | None], ...] = (
-    ("can", "soda"), ("can", None), ("box", "cereal"), ("box", None))
+    ("can", "soda"),
+    ("can", None),
+    ("box", "cereal"),
+    ("box", None),
+)
 
 #: ``source(category, rng, variant) -> ObjectModel``; the default uses ``scgrasp.objects``.
 ObjectSource = Callable[[str, np.random.Generator, "str | None"], ObjectModel]
@@ -194,16 +198,23 @@ class VisibilityMeter:
             return None
         u = pc[:, 0] / pc[:, 2] * k.fx + k.cx
         v = pc[:, 1] / pc[:, 2] * k.fy + k.cy
-        u0, u1 = int(np.clip(np.floor(u.min()), 0, k.width)), int(np.clip(np.ceil(u.max()) + 1,
-                                                                           0, k.width))
-        v0, v1 = int(np.clip(np.floor(v.min()), 0, k.height)), int(np.clip(np.ceil(v.max()) + 1,
-                                                                            0, k.height))
+        u0, u1 = (
+            int(np.clip(np.floor(u.min()), 0, k.width)),
+            int(np.clip(np.ceil(u.max()) + 1, 0, k.width)),
+        )
+        v0, v1 = (
+            int(np.clip(np.floor(v.min()), 0, k.height)),
+            int(np.clip(np.ceil(v.max()) + 1, 0, k.height)),
+        )
         if u1 <= u0 or v1 <= v0:
             return None
         return slice(v0, v1), slice(u0, u1)
 
-    def measure(self, meshes_world: Sequence[tuple[np.ndarray, np.ndarray]],
-                which: Sequence[int] | None = None) -> list[float]:
+    def measure(
+        self,
+        meshes_world: Sequence[tuple[np.ndarray, np.ndarray]],
+        which: Sequence[int] | None = None,
+    ) -> list[float]:
         """Visible fraction of each object in ``which`` (default all).
 
         Args:
@@ -216,8 +227,9 @@ class VisibilityMeter:
         which = range(len(meshes_world)) if which is None else which
         full = o3d.t.geometry.RaycastingScene()
         for v, f in meshes_world:
-            full.add_triangles(o3d.core.Tensor(v.astype(np.float32)),
-                               o3d.core.Tensor(f.astype(np.uint32)))
+            full.add_triangles(
+                o3d.core.Tensor(v.astype(np.float32)), o3d.core.Tensor(f.astype(np.uint32))
+            )
         out = []
         for i in which:
             v, f = meshes_world[i]
@@ -227,8 +239,9 @@ class VisibilityMeter:
                 continue
             rays = o3d.core.Tensor(np.ascontiguousarray(self.rays[win]))
             alone = o3d.t.geometry.RaycastingScene()
-            alone.add_triangles(o3d.core.Tensor(v.astype(np.float32)),
-                                o3d.core.Tensor(f.astype(np.uint32)))
+            alone.add_triangles(
+                o3d.core.Tensor(v.astype(np.float32)), o3d.core.Tensor(f.astype(np.uint32))
+            )
             n_alone = int(np.isfinite(alone.cast_rays(rays)["t_hit"].numpy()).sum())
             ids = full.cast_rays(rays)["geometry_ids"].numpy()
             n_seen = int((ids == i).sum())
@@ -258,9 +271,15 @@ class SceneBuilder:
         settle_s: max simulated seconds of settling per attempt.
     """
 
-    def __init__(self, world: World | None = None, camera: Camera | None = None,
-                 source: ObjectSource | None = None, visibility_scale: float = 0.5,
-                 max_attempts: int = 40, settle_s: float = 1.5) -> None:
+    def __init__(
+        self,
+        world: World | None = None,
+        camera: Camera | None = None,
+        source: ObjectSource | None = None,
+        visibility_scale: float = 0.5,
+        max_attempts: int = 40,
+        settle_s: float = 1.5,
+    ) -> None:
         self.world = world or World()
         self.camera = camera or Camera()
         self.source = source or default_source
@@ -269,8 +288,9 @@ class SceneBuilder:
         self.settle_s = settle_s
 
     # ---------------------------------------------------------------- composition
-    def _models(self, spec: SceneSpec, rng: np.random.Generator
-                ) -> tuple[list[ObjectModel], int, int]:
+    def _models(
+        self, spec: SceneSpec, rng: np.random.Generator
+    ) -> tuple[list[ObjectModel], int, int]:
         """(models targets first, number of targets, primary target index)."""
 
         def make(req: ObjectRequest) -> ObjectModel:
@@ -283,8 +303,10 @@ class SceneBuilder:
             return self.source(req.category, rng, req.variant)
 
         if spec.layout == "A":
-            targets = [ObjectRequest("can", variant="pringles"),
-                       ObjectRequest("box", variant="wooden_block")]
+            targets = [
+                ObjectRequest("can", variant="pringles"),
+                ObjectRequest("box", variant="wooden_block"),
+            ]
             n = int(rng.integers(3, 6))
             cats = rng.choice(LAYOUT_A_OTHERS, size=n, replace=n > len(LAYOUT_A_OTHERS))
             if spec.clutter == "hard" and primary_hint(spec) == 0:
@@ -296,12 +318,13 @@ class SceneBuilder:
             picks = rng.choice(len(LAYOUT_B_DISTRACTORS), size=n, replace=False)
             others = list(spec.objects) or [
                 ObjectRequest(LAYOUT_B_DISTRACTORS[i][0], variant=LAYOUT_B_DISTRACTORS[i][1])
-                for i in picks]
+                for i in picks
+            ]
         elif spec.layout == "random":
             if spec.objects:
                 reqs = list(spec.objects)
                 t = spec.target or 0
-                targets, others = [reqs[t]], reqs[:t] + reqs[t + 1:]
+                targets, others = [reqs[t]], reqs[:t] + reqs[t + 1 :]
             else:
                 targets = [ObjectRequest(str(rng.choice(CATEGORIES)))]
                 n = spec.n_others if spec.n_others is not None else int(rng.integers(2, 6))
@@ -320,8 +343,14 @@ class SceneBuilder:
     def _rest_z(self, model: ObjectModel) -> float:
         return float(-model.mesh.vertices[:, 2].min())
 
-    def _place(self, bodies: list[int], models: list[ObjectModel], primary: int, clutter: str,
-               rng: np.random.Generator) -> bool:
+    def _place(
+        self,
+        bodies: list[int],
+        models: list[ObjectModel],
+        primary: int,
+        clutter: str,
+        rng: np.random.Generator,
+    ) -> bool:
         """Put every body at a random non-colliding upright pose; occluders in front of the
         primary target for normal/hard clutter. False if some object found no free spot."""
         w = self.world
@@ -336,8 +365,10 @@ class SceneBuilder:
                 xy = xy_sampler()
                 if xy is None:
                     continue
-                if not (WORKSPACE_X[0] <= xy[0] <= WORKSPACE_X[1]
-                        and WORKSPACE_Y[0] <= xy[1] <= WORKSPACE_Y[1]):
+                if not (
+                    WORKSPACE_X[0] <= xy[0] <= WORKSPACE_X[1]
+                    and WORKSPACE_Y[0] <= xy[1] <= WORKSPACE_Y[1]
+                ):
                     continue
                 pos = [float(xy[0]), float(xy[1]), self._rest_z(models[i]) + DROP_HEIGHT]
                 quat = _yaw_quat(rng.uniform(-np.pi, np.pi)).tolist()
@@ -371,6 +402,7 @@ class SceneBuilder:
 
         for i in order:
             if i in occluders:
+
                 def in_front(i=i):
                     d = radius[primary] * 0.5 + radius[i] * 0.5 + rng.uniform(0.0, 0.06)
                     lat = rng.uniform(-1, 1) * spread * (radius[primary] + radius[i])
@@ -383,8 +415,9 @@ class SceneBuilder:
                 return False
         return True
 
-    def _search_placement(self, bodies, models, primary, clutter, rng,
-                          tries: int = 6) -> float | None:
+    def _search_placement(
+        self, bodies, models, primary, clutter, rng, tries: int = 6
+    ) -> float | None:
         """Up to ``tries`` placements; keeps the one whose (unsettled) primary visible fraction is
         nearest the band centre and returns that fraction (None: nothing could be placed)."""
         lo, hi = CLUTTER_BANDS[clutter]
@@ -414,9 +447,11 @@ class SceneBuilder:
     def _on_table(self, bodies: list[int]) -> bool:
         for b in bodies:
             pos = self.world.client.getBasePositionAndOrientation(b)[0]
-            if not (WORKSPACE_X[0] - 0.08 <= pos[0] <= WORKSPACE_X[1] + 0.08
-                    and WORKSPACE_Y[0] - 0.08 <= pos[1] <= WORKSPACE_Y[1] + 0.08
-                    and -0.01 < pos[2] < 0.5):
+            if not (
+                WORKSPACE_X[0] - 0.08 <= pos[0] <= WORKSPACE_X[1] + 0.08
+                and WORKSPACE_Y[0] - 0.08 <= pos[1] <= WORKSPACE_Y[1] + 0.08
+                and -0.01 < pos[2] < 0.5
+            ):
                 return False
         return True
 
@@ -459,18 +494,37 @@ class SceneBuilder:
                 break
             best = None
         if best is None:
-            raise SceneError(f"no {spec.clutter!r} placement (visible fraction in ({lo}, {hi}]) "
-                             f"for layout {spec.layout!r} seed {spec.seed} in {attempts} attempts")
+            raise SceneError(
+                f"no {spec.clutter!r} placement (visible fraction in ({lo}, {hi}]) "
+                f"for layout {spec.layout!r} seed {spec.seed} in {attempts} attempts"
+            )
         bodies, vis = best
         objects = [
-            SceneObject(i, b, m, m.category, m.label, m.color_name, w.object_pose(b),
-                        m.mass, m.friction, float(vis[i]), i < n_targets)
+            SceneObject(
+                i,
+                b,
+                m,
+                m.category,
+                m.label,
+                m.color_name,
+                w.object_pose(b),
+                m.mass,
+                m.friction,
+                float(vis[i]),
+                i < n_targets,
+            )
             for i, (b, m) in enumerate(zip(bodies, models, strict=True))
         ]
         wall = time.perf_counter() - t0
         timings = {"models_s": t_models - t0, "add_objects_s": t_add, "total_s": wall}
-        log.debug("scene seed=%d layout=%s clutter=%s: %d attempts, %.3f s", spec.seed,
-                  spec.layout, spec.clutter, attempts, wall)
+        log.debug(
+            "scene seed=%d layout=%s clutter=%s: %d attempts, %.3f s",
+            spec.seed,
+            spec.layout,
+            spec.clutter,
+            attempts,
+            wall,
+        )
         return Scene(spec, objects, primary, w.params.as_dict(), attempts, settle, wall, timings)
 
 

@@ -168,8 +168,9 @@ def _hull_of(points: np.ndarray) -> trimesh.Trimesh | None:
     return m if m.volume > 1e-12 else None
 
 
-def _voxel_decompose(mesh: trimesh.Trimesh, max_parts: int, gap_tol: float = 0.003
-                     ) -> list[trimesh.Trimesh]:
+def _voxel_decompose(
+    mesh: trimesh.Trimesh, max_parts: int, gap_tol: float = 0.003
+) -> list[trimesh.Trimesh]:
     """Fast approximate convex decomposition: split clusters of occupied cells until convex.
 
     The mesh's occupancy is sampled on a grid (pitch 1/56 of its largest extent, 2-3 mm, Open3D
@@ -191,8 +192,10 @@ def _voxel_decompose(mesh: trimesh.Trimesh, max_parts: int, gap_tol: float = 0.0
     shape = tuple(len(a) for a in axes)
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
     scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),
-                        o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)))
+    scene.add_triangles(
+        o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),
+        o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)),
+    )
     occ = scene.compute_occupancy(o3d.core.Tensor(grid.astype(np.float32))).numpy() > 0.5
     occ3 = occ.reshape(shape)
     cell_ijk = np.argwhere(occ3)
@@ -214,7 +217,7 @@ def _voxel_decompose(mesh: trimesh.Trimesh, max_parts: int, gap_tol: float = 0.0
         except QhullError:
             return 0.0
         i0, i1 = cell_ijk[idx].min(axis=0), cell_ijk[idx].max(axis=0) + 1
-        empty = ~occ3[i0[0]:i1[0], i0[1]:i1[1], i0[2]:i1[2]]
+        empty = ~occ3[i0[0] : i1[0], i0[1] : i1[1], i0[2] : i1[2]]
         if not empty.any():
             return 0.0
         pts = np.argwhere(empty)
@@ -269,15 +272,20 @@ def _vhacd_decompose(mesh: trimesh.Trimesh, max_parts: int) -> list[trimesh.Trim
         src, dst, logf = (os.path.join(tmp, n) for n in ("in.obj", "out.obj", "log.txt"))
         mesh.export(src)
         with _quiet_stdout():
-            pybullet.vhacd(src, dst, logf, resolution=50000, depth=10, concavity=0.0025,
-                           maxNumVerticesPerCH=64)
+            pybullet.vhacd(
+                src, dst, logf, resolution=50000, depth=10, concavity=0.0025, maxNumVerticesPerCH=64
+            )
         parts = [g for g in read_parts_obj(Path(dst)) if len(g.faces) >= 4]
     parts.sort(key=lambda m: -m.volume)
     return [p.convex_hull for p in parts[:max_parts]]
 
 
-def decompose(mesh: trimesh.Trimesh, method: str = "voxel", max_parts: int = 24,
-              convex_tolerance: float = 0.03) -> list[trimesh.Trimesh]:
+def decompose(
+    mesh: trimesh.Trimesh,
+    method: str = "voxel",
+    max_parts: int = 24,
+    convex_tolerance: float = 0.03,
+) -> list[trimesh.Trimesh]:
     """Convex pieces covering ``mesh`` (same frame, metres).
 
     Args:
@@ -397,8 +405,9 @@ class World:
         objects: body id -> ``ObjectInfo`` for the dynamic objects added here.
     """
 
-    def __init__(self, params: PhysicsParams | None = None,
-                 cache_dir: str | os.PathLike | None = None) -> None:
+    def __init__(
+        self, params: PhysicsParams | None = None, cache_dir: str | os.PathLike | None = None
+    ) -> None:
         self.params = params or PhysicsParams()
         self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         self.client = BulletClient(connection_mode=pybullet.DIRECT)
@@ -445,10 +454,10 @@ class World:
         half = [pp.table_size[0] / 2, pp.table_size[1] / 2, pp.table_size[2] / 2]
         col = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
         vis = c.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=pp.table_rgba)
-        body = c.createMultiBody(0.0, col, vis, [pp.table_center_xy[0], pp.table_center_xy[1],
-                                                 -half[2]])
-        c.changeDynamics(body, -1, lateralFriction=pp.table_friction,
-                         restitution=pp.restitution)
+        body = c.createMultiBody(
+            0.0, col, vis, [pp.table_center_xy[0], pp.table_center_xy[1], -half[2]]
+        )
+        c.changeDynamics(body, -1, lateralFriction=pp.table_friction, restitution=pp.restitution)
         return body
 
     # ---------------------------------------------------------------- objects
@@ -502,8 +511,12 @@ class World:
         self._shapes[key] = entry
         return entry
 
-    def add_object(self, obj: ObjectModel, position: Sequence[float] = (0.5, 0.0, 0.1),
-                   quat: Sequence[float] = (0.0, 0.0, 0.0, 1.0)) -> int:
+    def add_object(
+        self,
+        obj: ObjectModel,
+        position: Sequence[float] = (0.5, 0.0, 0.1),
+        quat: Sequence[float] = (0.0, 0.0, 0.0, 1.0),
+    ) -> int:
         """Add a dynamic body for ``obj`` with its object frame at (position, quat).
 
         Visual: ``obj.mesh`` in ``obj.rgba``. Collision: convex pieces (see module docstring).
@@ -521,14 +534,16 @@ class World:
         """
         c, pp = self.client, self.params
         entry = self._shape_for(obj)
-        vis = c.createVisualShape(pybullet.GEOM_MESH, fileName=entry.visual_file,
-                                  rgbaColor=list(obj.rgba))
+        vis = c.createVisualShape(
+            pybullet.GEOM_MESH, fileName=entry.visual_file, rgbaColor=list(obj.rgba)
+        )
         body = c.createMultiBody(obj.mass, entry.collision, vis, list(position), list(quat))
         inertia = np.asarray(obj.mesh.moment_inertia) * (obj.density / obj.mesh.density)
         diag = np.maximum(np.diag(inertia), 1e-9)
         rnd = obj.category in ROUND_CATEGORIES
         c.changeDynamics(
-            body, -1,
+            body,
+            -1,
             lateralFriction=obj.friction,
             rollingFriction=pp.rolling_friction if rnd else pp.other_rolling_friction,
             spinningFriction=pp.spinning_friction if rnd else pp.other_spinning_friction,
@@ -580,8 +595,9 @@ class World:
         """True when every body is below ``params.rest_*_velocity``."""
         v = self.velocities(bodies)
         pp = self.params
-        return bool(np.all(v[:, 0] < pp.rest_linear_velocity)
-                    and np.all(v[:, 1] < pp.rest_angular_velocity))
+        return bool(
+            np.all(v[:, 0] < pp.rest_linear_velocity) and np.all(v[:, 1] < pp.rest_angular_velocity)
+        )
 
     # ---------------------------------------------------------------- stepping
     @property
@@ -595,8 +611,13 @@ class World:
             self.client.stepSimulation()
         self._sim_steps += n
 
-    def settle(self, max_s: float = 2.0, min_s: float = 0.1, check_every: int = 12,
-               bodies: Sequence[int] | None = None) -> SettleResult:
+    def settle(
+        self,
+        max_s: float = 2.0,
+        min_s: float = 0.1,
+        check_every: int = 12,
+        bodies: Sequence[int] | None = None,
+    ) -> SettleResult:
         """Step until every object is at rest (checked every ``check_every`` steps after
         ``min_s``) or ``max_s`` simulated seconds have passed."""
         t0 = time.perf_counter()
@@ -616,12 +637,16 @@ class World:
             settled = self.at_rest(bodies)
         return SettleResult(settled, steps, steps * dt, time.perf_counter() - t0)
 
-    def in_collision(self, body: int, others: Sequence[int] | None = None,
-                     margin: float = 0.0) -> bool:
+    def in_collision(
+        self, body: int, others: Sequence[int] | None = None, margin: float = 0.0
+    ) -> bool:
         """True when ``body`` is within ``margin`` m of (or penetrates) any of ``others``
         (default: every other object and the table). Needs no stepping."""
-        others = [b for b in ([*self.object_ids, self.table_id] if others is None else others)
-                  if b != body]
+        others = [
+            b
+            for b in ([*self.object_ids, self.table_id] if others is None else others)
+            if b != body
+        ]
         return any(self.client.getClosestPoints(body, other, margin) for other in others)
 
     # ---------------------------------------------------------------- lifetime
