@@ -65,8 +65,16 @@ _MASS_RANGE = (0.05, 1.0)
 class _Spec:
     """What a family returns besides the mesh (filled in by the family functions)."""
 
-    def __init__(self, label: str, color_name: str, rgba, material: str, mass: float | None = None,
-                 density: float | None = None, parts: tuple[trimesh.Trimesh, ...] = ()):
+    def __init__(
+        self,
+        label: str,
+        color_name: str,
+        rgba,
+        material: str,
+        mass: float | None = None,
+        density: float | None = None,
+        parts: tuple[trimesh.Trimesh, ...] = (),
+    ):
         self.parts = parts
         self.label = label
         self.color_name = color_name
@@ -124,8 +132,14 @@ def _apple(rng: np.random.Generator, variant: str) -> tuple[trimesh.Trimesh, _Sp
         rad = radius(ph, th)
         lower = 0.5 * (1 - np.cos(ph))
         side = 1.0 - taper * lower**2
-        return np.stack([rad * side * np.sin(ph) * np.cos(th), rad * side * np.sin(ph) * np.sin(th),
-                         rad * height_ratio * np.cos(ph)], -1)
+        return np.stack(
+            [
+                rad * side * np.sin(ph) * np.cos(th),
+                rad * side * np.sin(ph) * np.sin(th),
+                rad * height_ratio * np.cos(ph),
+            ],
+            -1,
+        )
 
     rings = point(ph, th)
     top = point(np.array(0.0), np.array(0.0))
@@ -136,8 +150,7 @@ def _apple(rng: np.random.Generator, variant: str) -> tuple[trimesh.Trimesh, _Sp
     mesh.apply_scale(scale)
 
     name = variant
-    palettes = {"red": ["red", "dark red"], "green": ["green", "light green"],
-                "yellow": ["yellow"]}
+    palettes = {"red": ["red", "dark red"], "green": ["green", "light green"], "yellow": ["yellow"]}
     color_word, rgba = fc.pick_color(rng, palettes[name])
     color_word = {"dark red": "red", "light green": "green"}.get(color_word, color_word)
     density = _u(rng, 780, 880)
@@ -150,8 +163,9 @@ def _apple(rng: np.random.Generator, variant: str) -> tuple[trimesh.Trimesh, _Sp
         z0 = float(top[2]) * scale - 0.004
         stem = trimesh.creation.cylinder(radius=stem_r, height=stem_len + 0.004, sections=10)
         stem.apply_translation([0, 0, (stem_len + 0.004) / 2])
-        rot = trimesh.transformations.rotation_matrix(tilt, [np.cos(az + np.pi / 2),
-                                                             np.sin(az + np.pi / 2), 0])
+        rot = trimesh.transformations.rotation_matrix(
+            tilt, [np.cos(az + np.pi / 2), np.sin(az + np.pi / 2), 0]
+        )
         stem.apply_transform(rot)
         stem.apply_translation([0, 0, z0])
         axis = rot[:3, 2]
@@ -178,9 +192,11 @@ def _bottle(rng: np.random.Generator, variant: str) -> tuple[trimesh.Trimesh, _S
         body_frac, neck_len = _u(rng, 0.55, 0.72), _u(rng, 0.009, 0.018)
         cap_h = _u(rng, 0.012, 0.022)
         material = "plastic" if rng.random() < 0.8 else "metal"
-        colors = (["clear", "clear", "light blue", "blue", "navy blue", "green", "white"]
-                  if material == "plastic" else ["silver", "black", "navy blue", "pink",
-                                                 "purple", "green", "white"])
+        colors = (
+            ["clear", "clear", "light blue", "blue", "navy blue", "green", "white"]
+            if material == "plastic"
+            else ["silver", "black", "navy blue", "pink", "purple", "green", "white"]
+        )
         label, mass_rng = "water bottle", (0.2, 0.6)
     elif variant == "flat":
         height = _u(rng, 0.15, 0.24)
@@ -189,8 +205,17 @@ def _bottle(rng: np.random.Generator, variant: str) -> tuple[trimesh.Trimesh, _S
         body_frac, neck_len = _u(rng, 0.62, 0.78), _u(rng, 0.009, 0.016)
         cap_h = _u(rng, 0.015, 0.03)
         material = "plastic"
-        colors = ["white", "navy blue", "blue", "green", "yellow", "orange", "pink", "purple",
-                  "red"]
+        colors = [
+            "white",
+            "navy blue",
+            "blue",
+            "green",
+            "yellow",
+            "orange",
+            "pink",
+            "purple",
+            "red",
+        ]
         label, mass_rng = "bottle", (0.15, 0.5)
     elif variant == "long_neck":
         height = _u(rng, 0.22, 0.28)
@@ -229,12 +254,19 @@ def _bottle(rng: np.random.Generator, variant: str) -> tuple[trimesh.Trimesh, _S
         pts.append((float(r), float(z_shoulder + t * (z_neck - z_shoulder))))
     z_cap = height - cap_h
     # neck with a small finish bead under the cap
-    pts += [(r_neck, z_cap - 0.006), (r_neck + 0.0012, z_cap - 0.0045),
-            (r_neck + 0.0012, z_cap - 0.0032), (r_neck, z_cap - 0.002), (r_neck, z_cap)]
+    pts += [
+        (r_neck, z_cap - 0.006),
+        (r_neck + 0.0012, z_cap - 0.0045),
+        (r_neck + 0.0012, z_cap - 0.0032),
+        (r_neck, z_cap - 0.002),
+        (r_neck, z_cap),
+    ]
     cap_round = min(0.003, cap_h * 0.3)
     pts += [(r_cap, z_cap + 0.0002), (r_cap, height - cap_round)]
-    pts += [tuple(p) for p in fc.arc((r_cap - cap_round, height - cap_round), cap_round, 0.0,
-                                     np.pi / 2, 4)]
+    pts += [
+        tuple(p)
+        for p in fc.arc((r_cap - cap_round, height - cap_round), cap_round, 0.0, np.pi / 2, 4)
+    ]
     pts.append((0.0, height))
     profile = np.asarray(pts)
 
@@ -248,8 +280,15 @@ def _bottle(rng: np.random.Generator, variant: str) -> tuple[trimesh.Trimesh, _S
         blend[z > z_neck] = 0.0
     mesh = fc.lathe(profile, segments, section=section, blend=blend)
     dz = z_neck - z_shoulder
-    edges = [-np.inf, z_shoulder, z_shoulder + 4 / 13 * dz, z_shoulder + 8 / 13 * dz, z_neck,
-             z_cap, np.inf]
+    edges = [
+        -np.inf,
+        z_shoulder,
+        z_shoulder + 4 / 13 * dz,
+        z_shoulder + 8 / 13 * dz,
+        z_neck,
+        z_cap,
+        np.inf,
+    ]
     parts = fc.slab_hulls(mesh, edges)
     shift = -mesh.center_mass
     mesh = fc.finish(mesh)
@@ -257,9 +296,15 @@ def _bottle(rng: np.random.Generator, variant: str) -> tuple[trimesh.Trimesh, _S
         part.apply_translation(shift)
 
     color_word, rgba = fc.pick_color(rng, colors)
-    cap_color = fc.color_rgba(str(rng.choice(["white", "blue", "black", "red", "green", "silver"]
-                                              if variant != "long_neck" else ["gold", "silver",
-                                                                               "red", "black"])))
+    cap_color = fc.color_rgba(
+        str(
+            rng.choice(
+                ["white", "blue", "black", "red", "green", "silver"]
+                if variant != "long_neck"
+                else ["gold", "silver", "red", "black"]
+            )
+        )
+    )
     z_cap_obj = z_cap + float(mesh.vertices[:, 2].max() - height)
     _paint(mesh, rgba, mesh.triangles_center[:, 2] > z_cap_obj - 1e-4, cap_color)
     mass = _u(rng, *mass_rng)
@@ -304,8 +349,7 @@ def _bowl(rng: np.random.Generator, variant: str) -> tuple[trimesh.Trimesh, _Spe
     if foot:
         r_fo = 0.85 * r_b
         r_fi = r_fo - _u(rng, 0.004, 0.008)
-        outer_pts = [(0.0, z0), (r_fi, z0), (r_fi + 0.0015, 0.0), (r_fo - 0.0015, 0.0),
-                     (r_fo, z0)]
+        outer_pts = [(0.0, z0), (r_fi, z0), (r_fi + 0.0015, 0.0), (r_fo - 0.0015, 0.0), (r_fo, z0)]
     else:
         outer_pts += [(0.6 * r_b, 0.0)]
     inner_floor = [(0.0, z0 + t), (0.6 * inner[0, 0], z0 + t)]
@@ -313,13 +357,19 @@ def _bowl(rng: np.random.Generator, variant: str) -> tuple[trimesh.Trimesh, _Spe
     m = 0.5 * (outer[-1] + inner[-1])
     tau = tang[-1] if flare == 0 else np.array([0.0, 1.0])
     nn = (outer[-1] - m) / np.linalg.norm(outer[-1] - m)
-    lip = [m + 0.5 * t * (np.cos(al) * nn + np.sin(al) * tau)
-           for al in np.linspace(0, np.pi, 9)[1:-1]]
-    profile = np.asarray(outer_pts + [tuple(p) for p in outer] + [tuple(p) for p in lip]
-                         + [tuple(p) for p in inner[::-1]] + inner_floor[::-1])
+    lip = [
+        m + 0.5 * t * (np.cos(al) * nn + np.sin(al) * tau) for al in np.linspace(0, np.pi, 9)[1:-1]
+    ]
+    profile = np.asarray(
+        outer_pts
+        + [tuple(p) for p in outer]
+        + [tuple(p) for p in lip]
+        + [tuple(p) for p in inner[::-1]]
+        + inner_floor[::-1]
+    )
     mesh = fc.lathe(profile, 56)
     bands = [(0, 6), (6, 12), (12, 18), (18, len(outer) - 1)]
-    groups = [np.vstack([outer[a:b + 1], inner[a:b + 1]]) for a, b in bands]
+    groups = [np.vstack([outer[a : b + 1], inner[a : b + 1]]) for a, b in bands]
     groups[-1] = np.vstack([groups[-1], np.asarray(lip)])
     floor = np.vstack([np.asarray(outer_pts), outer[:1], inner[:1], np.asarray(inner_floor)])
     parts = fc.revolved_hulls(groups, 12) + fc.revolved_hulls([floor], 6)
@@ -347,8 +397,9 @@ def _box(rng: np.random.Generator, variant: str) -> tuple[trimesh.Trimesh, _Spec
         size = rng.uniform(0.04, 0.08, 3)
         if rng.random() < 0.5:  # cube-ish
             size = np.clip(np.full(3, size[0]) * rng.uniform(0.92, 1.08, 3), 0.04, 0.08)
-        if size.min() > 0.07:
-            size[int(np.argmin(size))] = _u(rng, 0.04, 0.07)
+        # a 78 mm Franka hand must be able to take it from above: one horizontal side <= 7 cm
+        if size[:2].min() > 0.07:
+            size[int(np.argmin(size[:2]))] = _u(rng, 0.04, 0.07)
         if rng.random() < 0.5:
             mesh = fc.chamfered_box(size, _u(rng, 0.001, 0.004))
         else:
@@ -373,16 +424,23 @@ def _box(rng: np.random.Generator, variant: str) -> tuple[trimesh.Trimesh, _Spec
         body = fc.rounded_box([side, depth, body_h], 0.002, steps=2)
         body.apply_translation([0, 0, body_h / 2])
         fin = 0.006
-        ridge = np.array([[sx * side / 2 * 0.999, sy * 0.0015, body_h + gable + dz]
-                          for sx in (-1, 1) for sy in (-1, 1) for dz in (0.0, fin)])
+        ridge = np.array(
+            [
+                [sx * side / 2 * 0.999, sy * 0.0015, body_h + gable + dz]
+                for sx in (-1, 1)
+                for sy in (-1, 1)
+                for dz in (0.0, fin)
+            ]
+        )
         mesh = fc.hull(np.vstack([body.vertices, ridge]))
         colors = ["white", "orange", "yellow", "green", "red", "blue", "pink"]
         label = "juice carton"
         mass = _u(rng, 0.2, 0.9)
     else:
         size = np.array([_u(rng, 0.04, 0.07), _u(rng, 0.08, 0.16), _u(rng, 0.08, 0.2)])
-        # standing on its smallest face, or lying on its largest one
-        size = np.sort(size)[[0, 1, 2] if rng.random() < 0.6 else [1, 2, 0]]
+        # standing on its smallest face, or lying on a long side; never flat on its largest
+        # face, where both horizontal sides exceed what a 78 mm hand can take from above
+        size = np.sort(size)[[0, 1, 2] if rng.random() < 0.6 else [0, 2, 1]]
         mesh = fc.rounded_box(size, _u(rng, 0.001, 0.003), steps=3)
         colors = ["red", "blue", "green", "yellow", "orange", "white", "purple", "pink", "black"]
         label = "box"
@@ -399,8 +457,17 @@ def _can(rng: np.random.Generator, variant: str) -> tuple[trimesh.Trimesh, _Spec
     if variant in ("soda", "slim"):
         if variant == "soda":
             r, height = _u(rng, 0.0326, 0.0334), _u(rng, 0.119, 0.124)
-            colors = ["red", "silver", "blue", "green", "orange", "white", "black", "yellow",
-                      "purple"]
+            colors = [
+                "red",
+                "silver",
+                "blue",
+                "green",
+                "orange",
+                "white",
+                "black",
+                "yellow",
+                "purple",
+            ]
             label, mass = "soda can", _u(rng, 0.33, 0.39)
         else:
             r, height = _u(rng, 0.026, 0.0295), _u(rng, 0.135, 0.17)
@@ -410,46 +477,86 @@ def _can(rng: np.random.Generator, variant: str) -> tuple[trimesh.Trimesh, _Spec
         r_top = r * _u(rng, 0.8, 0.86)
         dome = _u(rng, 0.006, 0.011)
         lid = _u(rng, 0.003, 0.005)
-        pts = [(0.0, dome), (0.55 * r, dome * 0.55), (0.78 * r, 0.0012), (0.82 * r, 0.0),
-               (0.86 * r, 0.0), (0.93 * r, 0.002), (0.985 * r, 0.005), (r, 0.008)]
+        pts = [
+            (0.0, dome),
+            (0.55 * r, dome * 0.55),
+            (0.78 * r, 0.0012),
+            (0.82 * r, 0.0),
+            (0.86 * r, 0.0),
+            (0.93 * r, 0.002),
+            (0.985 * r, 0.005),
+            (r, 0.008),
+        ]
         pts += [(r, float(z)) for z in np.linspace(0.012, height - neck_h - 0.002, 6)]
         for s in np.linspace(0, 1, 8)[1:]:
             rr = r_top + (r - r_top) * 0.5 * (1 + np.cos(np.pi * s))
             pts.append((float(rr), float(height - neck_h - 0.002 + s * (neck_h - 0.0005))))
         # rolled lip and recessed lid
-        pts += [(r_top + 0.0008, height - 0.0015), (r_top + 0.0006, height - 0.0002),
-                (r_top - 0.0004, height), (r_top - 0.0012, height - 0.001),
-                (r_top - 0.0018, height - lid), (0.0, height - lid)]
+        pts += [
+            (r_top + 0.0008, height - 0.0015),
+            (r_top + 0.0006, height - 0.0002),
+            (r_top - 0.0004, height),
+            (r_top - 0.0012, height - 0.001),
+            (r_top - 0.0018, height - lid),
+            (0.0, height - lid),
+        ]
         material = "metal"
     elif variant == "soup":
         r, height = _u(rng, 0.031, 0.0362), _u(rng, 0.075, 0.118)
         ribs = int(rng.integers(0, 6))
         lid = _u(rng, 0.002, 0.0035)
         bead = 0.0009
-        pts = [(0.0, lid), (r - 0.0025, lid), (r - 0.0012, 0.0002), (r + bead * 0.6, 0.0),
-               (r + bead, 0.0015), (r + bead * 0.5, 0.003), (r, 0.0045)]
+        pts = [
+            (0.0, lid),
+            (r - 0.0025, lid),
+            (r - 0.0012, 0.0002),
+            (r + bead * 0.6, 0.0),
+            (r + bead, 0.0015),
+            (r + bead * 0.5, 0.003),
+            (r, 0.0045),
+        ]
         zs = np.linspace(0.006, height - 0.006, 40)
         for z in zs:
             rr = r
             if ribs:
                 phase = (z - 0.006) / (height - 0.012) * (ribs + 1)
-                rr -= 0.0007 * np.exp(-((phase - np.round(phase)) / 0.08) ** 2) * (
-                    0.5 < phase < ribs + 0.5)
+                rr -= (
+                    0.0007
+                    * np.exp(-(((phase - np.round(phase)) / 0.08) ** 2))
+                    * (0.5 < phase < ribs + 0.5)
+                )
             pts.append((rr, float(z)))
-        pts += [(r, height - 0.0045), (r + bead * 0.5, height - 0.003), (r + bead, height - 0.0015),
-                (r + bead * 0.6, height), (r - 0.0012, height - 0.0002), (r - 0.0025, height - lid),
-                (0.0, height - lid)]
+        pts += [
+            (r, height - 0.0045),
+            (r + bead * 0.5, height - 0.003),
+            (r + bead, height - 0.0015),
+            (r + bead * 0.6, height),
+            (r - 0.0012, height - 0.0002),
+            (r - 0.0025, height - lid),
+            (0.0, height - lid),
+        ]
         colors = ["red", "white", "orange", "green", "blue", "yellow"]
         label, mass, material = "soup can", _u(rng, 0.3, 0.45), "metal"
     elif variant == "pringles":
         r, height = _u(rng, 0.0362, 0.0366), _u(rng, 0.228, 0.232)
         lid_h = _u(rng, 0.010, 0.013)
         r_lid = r + 0.0004
-        pts = [(0.0, 0.0015), (r - 0.002, 0.0015), (r - 0.001, 0.0), (r + 0.0003, 0.0008),
-               (r, 0.003)]
+        pts = [
+            (0.0, 0.0015),
+            (r - 0.002, 0.0015),
+            (r - 0.001, 0.0),
+            (r + 0.0003, 0.0008),
+            (r, 0.003),
+        ]
         pts += [(r, float(z)) for z in np.linspace(0.006, height - lid_h - 0.001, 8)]
-        pts += [(r_lid, height - lid_h), (r_lid, height - 0.0015), (r_lid - 0.0012, height),
-                (r - 0.004, height), (r - 0.005, height - 0.0012), (0.0, height - 0.0012)]
+        pts += [
+            (r_lid, height - lid_h),
+            (r_lid, height - 0.0015),
+            (r_lid - 0.0012, height),
+            (r - 0.004, height),
+            (r - 0.005, height - 0.0012),
+            (0.0, height - 0.0012),
+        ]
         colors = ["red"]
         label, mass, material = "pringles can", _u(rng, 0.15, 0.22), "cardboard"
     else:  # pragma: no cover - guarded by generate()
@@ -464,16 +571,22 @@ def _can(rng: np.random.Generator, variant: str) -> tuple[trimesh.Trimesh, _Spec
 _WOOD, _STEEL = 600.0, 7850.0
 
 
-def _handle(rng: np.random.Generator, length: float, major: float, minor: float,
-            x_end: float) -> trimesh.Trimesh:
+def _handle(
+    rng: np.random.Generator, length: float, major: float, minor: float, x_end: float
+) -> trimesh.Trimesh:
     """Handle along +X from x=0 (butt) to ``x_end``: elliptical section, swelled grip."""
     flare = _u(rng, 0.05, 0.18)
     waist = _u(rng, 0.0, 0.12)
-    xs = np.concatenate([0.008 * (1 - np.cos(np.linspace(0.25, np.pi / 2, 5))),
-                         np.linspace(0.012, x_end, 22)])
+    xs = np.concatenate(
+        [0.008 * (1 - np.cos(np.linspace(0.25, np.pi / 2, 5))), np.linspace(0.012, x_end, 22)]
+    )
     s = xs / length
-    prof = (1 + flare * np.exp(-((s - 0.05) / 0.08) ** 2) - waist * np.exp(-((s - 0.55) / 0.2) ** 2)
-            - 0.08 * _smoothstep((s - 0.7) / 0.3))
+    prof = (
+        1
+        + flare * np.exp(-(((s - 0.05) / 0.08) ** 2))
+        - waist * np.exp(-(((s - 0.55) / 0.2) ** 2))
+        - 0.08 * _smoothstep((s - 0.7) / 0.3)
+    )
     cap = np.sqrt(np.clip(1 - ((0.008 - np.minimum(xs, 0.008)) / 0.008) ** 2, 0, 1))
     prof = prof * np.maximum(cap, 0.25)
     theta = np.linspace(0, 2 * np.pi, 32, endpoint=False)
@@ -483,8 +596,9 @@ def _handle(rng: np.random.Generator, length: float, major: float, minor: float,
     return fc.sweep(path, section, (np.array([-0.0005, 0, 0]), np.array([x_end + 0.002, 0, 0])))
 
 
-def _rod_y(profile: np.ndarray, y0: float, direction: float, x: float,
-           segments: int = 32) -> trimesh.Trimesh:
+def _rod_y(
+    profile: np.ndarray, y0: float, direction: float, x: float, segments: int = 32
+) -> trimesh.Trimesh:
     """A lathe about the Y axis: profile (r, d) with d the distance from ``y0`` along
     ``direction`` (+1 / -1), centred on the line (x, *, 0)."""
     mesh = fc.lathe(profile, segments)
@@ -497,13 +611,22 @@ def _rod_y(profile: np.ndarray, y0: float, direction: float, x: float,
 
 def _face_profile(r_face: float, r_neck: float, length: float, chamfer: float) -> np.ndarray:
     """(r, d) lathe profile of a striking face: neck radius -> face radius, chamfered face."""
-    return np.array([(0.0, 0.0), (r_neck, 0.0), (r_neck, 0.3 * length),
-                     (r_face * 0.98, 0.8 * length), (r_face, length - chamfer),
-                     (r_face - chamfer, length), (0.0, length)])
+    return np.array(
+        [
+            (0.0, 0.0),
+            (r_neck, 0.0),
+            (r_neck, 0.3 * length),
+            (r_face * 0.98, 0.8 * length),
+            (r_face, length - chamfer),
+            (r_face - chamfer, length),
+            (0.0, length),
+        ]
+    )
 
 
-def _claw(rng: np.random.Generator, x_h: float, eye: float, hd: float, hz: float,
-          reach: float) -> list[trimesh.Trimesh]:
+def _claw(
+    rng: np.random.Generator, x_h: float, eye: float, hd: float, hz: float, reach: float
+) -> list[trimesh.Trimesh]:
     """A curved, split claw leaving the eye block towards -Y and bending towards -X.
 
     A solid root (slightly larger cross-section) holds two tapering tines separated along Z by a
@@ -535,18 +658,30 @@ def _claw(rng: np.random.Generator, x_h: float, eye: float, hd: float, hz: float
     k = int(np.searchsorted(u, 0.35))  # the root spans path[0 .. k]
     root_sec = fc.superellipse(theta, 1.0, 6.0)
     root_h = 1.08 * (tine_w + gap / 2)
-    section = np.stack([root_sec[None, :, 0] * 1.08 * depth[:k + 1, None] / 2,
-                        root_sec[None, :, 1] * root_h[:k + 1, None]], -1)
+    section = np.stack(
+        [
+            root_sec[None, :, 0] * 1.08 * depth[: k + 1, None] / 2,
+            root_sec[None, :, 1] * root_h[: k + 1, None],
+        ],
+        -1,
+    )
     caps = (path[0] - 0.002 * tangent(0, 1), path[k] + 0.0005 * tangent(k - 1, k))
-    out = [fc.sweep(path[:k + 1], section, caps)]
+    out = [fc.sweep(path[: k + 1], section, caps)]
     j = max(1, k // 2)  # tines start inside the root
     tine_sec = fc.superellipse(theta, 1.0, 3.0)
     for side in (-1.0, 1.0):
         zc = side * (tine_w / 2 + gap / 2)
-        section = np.stack([tine_sec[None, :, 0] * depth[j:, None] / 2,
-                            tine_sec[None, :, 1] * tine_w[j:, None] / 2 + zc[j:, None]], -1)
-        caps = (path[j] - 0.001 * tangent(j, j + 1) + [0, 0, zc[j]],
-                path[-1] + 0.001 * tangent(n - 2, n - 1) + [0, 0, zc[-1]])
+        section = np.stack(
+            [
+                tine_sec[None, :, 0] * depth[j:, None] / 2,
+                tine_sec[None, :, 1] * tine_w[j:, None] / 2 + zc[j:, None],
+            ],
+            -1,
+        )
+        caps = (
+            path[j] - 0.001 * tangent(j, j + 1) + [0, 0, zc[j]],
+            path[-1] + 0.001 * tangent(n - 2, n - 1) + [0, 0, zc[-1]],
+        )
         out.append(fc.sweep(path[j:], section, caps))
     return out
 
@@ -562,9 +697,16 @@ def _hammer(rng: np.random.Generator, variant: str) -> tuple[trimesh.Trimesh, _S
         r_head = _u(rng, 0.025, 0.033)
         hd = 2 * r_head
         x_h = length - r_head
-        prof = np.array([(0.0, 0.0), (r_head - 0.003, 0.0), (r_head, 0.003),
-                         (r_head, head_len - 0.003), (r_head - 0.003, head_len),
-                         (0.0, head_len)])
+        prof = np.array(
+            [
+                (0.0, 0.0),
+                (r_head - 0.003, 0.0),
+                (r_head, 0.003),
+                (r_head, head_len - 0.003),
+                (r_head - 0.003, head_len),
+                (0.0, head_len),
+            ]
+        )
         parts.append(_rod_y(prof, -head_len / 2, 1.0, x_h, 40))
         head_density = _u(rng, 900, 1400)  # hardwood or rubber
     else:
@@ -583,21 +725,40 @@ def _hammer(rng: np.random.Generator, variant: str) -> tuple[trimesh.Trimesh, _S
             parts = [body]
         elif variant == "ball_peen":
             face_len = head_len * _u(rng, 0.45, 0.55)
-            parts.append(_rod_y(_face_profile(r_face, 0.75 * r_face, face_len - 0.8 * eye,
-                                              0.0015), eye * 0.8, 1.0, x_h))
+            parts.append(
+                _rod_y(
+                    _face_profile(r_face, 0.75 * r_face, face_len - 0.8 * eye, 0.0015),
+                    eye * 0.8,
+                    1.0,
+                    x_h,
+                )
+            )
             r_ball = r_face * _u(rng, 0.75, 0.95)
             peen_len = head_len - face_len  # the head spans y in [-peen_len, face_len]
             neck_len = peen_len - 0.8 * eye - r_ball
-            neck = np.array([(0.0, 0.0), (0.7 * r_face, 0.0), (0.55 * r_face, 0.5 * neck_len),
-                             (0.6 * r_face, neck_len), (0.0, neck_len)])
+            neck = np.array(
+                [
+                    (0.0, 0.0),
+                    (0.7 * r_face, 0.0),
+                    (0.55 * r_face, 0.5 * neck_len),
+                    (0.6 * r_face, neck_len),
+                    (0.0, neck_len),
+                ]
+            )
             parts.append(_rod_y(neck, -eye * 0.8, -1.0, x_h))
             ball = trimesh.creation.icosphere(subdivisions=2, radius=r_ball)
             ball.apply_translation([x_h, -(peen_len - r_ball), 0])
             parts.append(ball)
         else:  # claw
             face_len = head_len * _u(rng, 0.38, 0.48)
-            parts.append(_rod_y(_face_profile(r_face, 0.8 * r_face, face_len - 0.8 * eye,
-                                              0.002), eye * 0.8, 1.0, x_h))
+            parts.append(
+                _rod_y(
+                    _face_profile(r_face, 0.8 * r_face, face_len - 0.8 * eye, 0.002),
+                    eye * 0.8,
+                    1.0,
+                    x_h,
+                )
+            )
             claw_root = len(parts)
             parts += _claw(rng, x_h, eye, hd, hz, head_len - face_len - eye + 0.002)
     # convex pieces for collision: each head part's hull, curved tines and the handle in runs
@@ -630,21 +791,24 @@ def _hammer(rng: np.random.Generator, variant: str) -> tuple[trimesh.Trimesh, _S
         color_word, rgba = fc.pick_color(rng, ["black", "white", "brown", "beige"])
         handle_rgba = fc.color_rgba("brown" if color_word != "brown" else "beige", rng)
         material = "plastic" if color_word in ("black", "white") else "wood"
-        cols = np.tile(np.round(np.asarray(handle_rgba) * 255).astype(np.uint8),
-                       (len(mesh.faces), 1))
+        cols = np.tile(
+            np.round(np.asarray(handle_rgba) * 255).astype(np.uint8), (len(mesh.faces), 1)
+        )
         cols[head_mask] = np.round(np.asarray(rgba) * 255).astype(np.uint8)
         mesh.visual.face_colors = cols
         label = "mallet"
     else:
         wooden = rng.random() < 0.5
-        colors = ["brown", "beige"] if wooden else ["orange", "yellow", "red", "black", "blue",
-                                                     "green"]
+        colors = (
+            ["brown", "beige"] if wooden else ["orange", "yellow", "red", "black", "blue", "green"]
+        )
         color_word, rgba = fc.pick_color(rng, colors)
         material = "wood" if wooden else "plastic"
         head_rgba = fc.color_rgba(str(rng.choice(["silver", "silver", "grey", "black"])), rng)
         _paint(mesh, rgba, head_mask, head_rgba)
-        label = {"claw": "claw hammer", "ball_peen": "ball-peen hammer",
-                 "club": "club hammer"}[variant]
+        label = {"claw": "claw hammer", "ball_peen": "ball-peen hammer", "club": "club hammer"}[
+            variant
+        ]
     return mesh, _Spec(label, color_word, rgba, material, mass=mass, parts=tuple(convex))
 
 

@@ -76,7 +76,7 @@ class OracleParams:
     min_width: float = 0.002
     open_margin: float = 0.02
     approach_angles_deg: tuple[float, ...] = (0.0, 20.0, -20.0, 40.0, -40.0, 65.0, -65.0, 90.0)
-    depths: tuple[float, ...] = (0.0, 0.01, 0.02)
+    depths: tuple[float, ...] = (-0.012, -0.006, 0.0, 0.01, 0.02)
     pad_y: tuple[float, ...] = (-0.008, 0.0, 0.008)
     pad_z: tuple[float, ...] = (0.008, -0.004, -0.016, -0.028)
     fingertip_clearance: float = 0.01
