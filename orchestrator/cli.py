@@ -40,8 +40,10 @@ def _match(prompt: str, objects) -> pb.ObjectState:
     live = [o for o in objects if not o.removed]
     best = max(live, key=score)
     if score(best)[0] == 0:
-        raise SystemExit(f"no object matches {prompt!r}; the scene has: "
-                         f"{', '.join(f'{o.color_name} {o.label}' for o in live)}")
+        raise SystemExit(
+            f"no object matches {prompt!r}; the scene has: "
+            f"{', '.join(f'{o.color_name} {o.label}' for o in live)}"
+        )
     return best
 
 
@@ -60,49 +62,71 @@ def pick(args: argparse.Namespace) -> int:
     stub = executor_pb2_grpc.ExecutorServiceStub(channel)
     try:
         t0 = time.perf_counter()
-        scene = stub.Reset(pb.ResetRequest(seed=args.seed, layout=args.layout,
-                                           clutter=CLUTTER[args.clutter], depth_noise=True),
-                           timeout=120).scene
+        scene = stub.Reset(
+            pb.ResetRequest(
+                seed=args.seed, layout=args.layout, clutter=CLUTTER[args.clutter], depth_noise=True
+            ),
+            timeout=120,
+        ).scene
         cap = stub.Capture(pb.CaptureRequest(with_ground_truth=True), timeout=30)
-        target = _match(args.prompt, scene.objects) if args.prompt else next(
-            o for o in scene.objects if o.is_target)
+        target = (
+            _match(args.prompt, scene.objects)
+            if args.prompt
+            else next(o for o in scene.objects if o.is_target)
+        )
         prompt = args.prompt or f"{target.color_name} {target.label}"
-        print(f"scene seed {args.seed}, layout {args.layout}, {args.clutter} clutter: "
-              f"{', '.join(f'{o.color_name} {o.label}' for o in scene.objects)}")
-        print(f"prompt {prompt!r} -> {target.id} ({target.color_name} {target.label}), "
-              f"visible fraction {target.visible_fraction:.2f}")
+        print(
+            f"scene seed {args.seed}, layout {args.layout}, {args.clutter} clutter: "
+            f"{', '.join(f'{o.color_name} {o.label}' for o in scene.objects)}"
+        )
+        print(
+            f"prompt {prompt!r} -> {target.id} ({target.color_name} {target.label}), "
+            f"visible fraction {target.visible_fraction:.2f}"
+        )
         gt = stub.GetGroundTruth(pb.GroundTruthRequest(with_meshes=True), timeout=30)
         meshes = {m.id: convert.from_mesh(m.mesh, "mesh") for m in gt.meshes}
         tm = meshes[target.id]
-        others = [trimesh.Trimesh(m.vertices, m.faces) for k, m in meshes.items()
-                  if k != target.id]
-        found = oracle_grasps(trimesh.Trimesh(tm.vertices, tm.faces), 0.0, others,
-                              rng=np.random.default_rng(args.seed), max_grasps=args.top_k)
+        others = [trimesh.Trimesh(m.vertices, m.faces) for k, m in meshes.items() if k != target.id]
+        found = oracle_grasps(
+            trimesh.Trimesh(tm.vertices, tm.faces),
+            0.0,
+            others,
+            rng=np.random.default_rng(args.seed),
+            max_grasps=args.top_k,
+        )
         grasps = [Grasp(p, w, s) for p, w, s in found]
         print(f"{len(grasps)} oracle grasps (true shape and pose)")
         if not grasps:
             print("no grasp found")
             return 1
-        resp = stub.Execute(pb.ExecuteRequest(candidates=[convert.to_grasp(g) for g in grasps],
-                                              target_id=target.id, remove_on_success=True),
-                            timeout=600)
+        resp = stub.Execute(
+            pb.ExecuteRequest(
+                candidates=[convert.to_grasp(g) for g in grasps],
+                target_id=target.id,
+                remove_on_success=True,
+            ),
+            timeout=600,
+        )
         lines = [f"prompt: {prompt!r} -> {target.color_name} {target.label}"]
         for a in resp.attempts:
             if a.outcome == pb.OUTCOME_SKIPPED:
                 continue
-            line = (f"grasp {a.index + 1}: {OUTCOME[a.outcome]} ({a.detail}; plan "
-                    f"{a.plan_s * 1e3:.0f} ms, lifted {a.lifted_m * 100:.1f} cm)")
+            line = (
+                f"grasp {a.index + 1}: {OUTCOME[a.outcome]} ({a.detail}; plan "
+                f"{a.plan_s * 1e3:.0f} ms, lifted {a.lifted_m * 100:.1f} cm)"
+            )
             lines.append(line)
             print(line)
-        lines.append(f"{'SUCCESS' if resp.success else 'FAILED'} in "
-                     f"{time.perf_counter() - t0:.1f} s wall")
+        lines.append(
+            f"{'SUCCESS' if resp.success else 'FAILED'} in {time.perf_counter() - t0:.1f} s wall"
+        )
         after = stub.Capture(pb.CaptureRequest(), timeout=30)
         seg = convert.from_tensor(cap.instance_mask, "instance_mask")
         out = Path(args.out) / "pick.png"
         pick_figure(
             out,
             title=f"{prompt!r}: oracle grasps (true shape; segment/complete/grasp services not "
-                  f"yet in the loop), {args.clutter} clutter, seed {args.seed}",
+            f"yet in the loop), {args.clutter} clutter, seed {args.seed}",
             rgb=convert.from_tensor(cap.frame.rgb, "rgb"),
             depth=convert.from_tensor(cap.frame.depth, "depth"),
             mask=seg == target.segmentation_id,

@@ -4,13 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from scgrasp.types import Camera, Grasp  # noqa: E402
+from scgrasp.types import Camera, Grasp
 
 
 def project(camera: Camera, points_world: np.ndarray) -> np.ndarray:
@@ -26,8 +23,9 @@ def draw_grasp(ax, camera: Camera, g: Grasp, color, label: str | None = None) ->
     """A grasp as seen from the camera: the two pads, the approach line and the TCP."""
     x, z, t = g.pose[:3, 0], g.pose[:3, 2], g.pose[:3, 3]
     half = max(g.width, 0.01) / 2
-    pts = np.array([t + half * x, t - half * x, t - 0.08 * z, t + half * x - 0.04 * z,
-                    t - half * x - 0.04 * z])
+    pts = np.array(
+        [t + half * x, t - half * x, t - 0.08 * z, t + half * x - 0.04 * z, t - half * x - 0.04 * z]
+    )
     uv = project(camera, pts)
     ax.plot(uv[[3, 0], 0], uv[[3, 0], 1], color=color, lw=2)
     ax.plot(uv[[4, 1], 0], uv[[4, 1], 1], color=color, lw=2)
@@ -53,6 +51,7 @@ def pick_figure(
     after_rgb: np.ndarray | None = None,
 ) -> Path:
     """Write a 2x2 PNG: frame + mask, depth, ranked grasps, the scene after the pick."""
+    plt.switch_backend("Agg")
     fig, axes = plt.subplots(2, 2, figsize=(12, 9.4))
     ax = axes[0, 0]
     ax.imshow(rgb)
@@ -77,8 +76,16 @@ def pick_figure(
     if after_rgb is not None:
         ax.imshow(after_rgb)
         ax.set_title("after the pick")
-    ax.text(0.02, 0.02, "\n".join(outcome_lines), transform=ax.transAxes, fontsize=9,
-            color="white", va="bottom", bbox=dict(facecolor="black", alpha=0.65))
+    ax.text(
+        0.02,
+        0.02,
+        "\n".join(outcome_lines),
+        transform=ax.transAxes,
+        fontsize=9,
+        color="white",
+        va="bottom",
+        bbox=dict(facecolor="black", alpha=0.65),
+    )
     for a in axes.ravel():
         a.set_axis_off()
     fig.suptitle(title, fontsize=12)

@@ -6,6 +6,7 @@ homogeneous transforms child-to-parent (camera_to_world maps camera points to wo
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -13,18 +14,40 @@ import numpy as np
 
 @dataclass(frozen=True)
 class CameraIntrinsics:
-    """Pinhole intrinsics in pixels; pixel (u, v) has its centre at (u + 0.5, v + 0.5)."""
+    """Pinhole intrinsics in pixels, no distortion; pixel (u, v) has its centre at
+    (u + 0.5, v + 0.5). The defaults are a RealSense D435i colour stream at 640x480
+    (square pixels, 55.0 x 42.6 degrees field of view)."""
 
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
+    width: int = 640
+    height: int = 480
+    fx: float = 615.0
+    fy: float = 615.0
+    cx: float = 320.0
+    cy: float = 240.0
 
-    def matrix(self) -> np.ndarray:
-        """(3, 3) K matrix."""
+    @property
+    def K(self) -> np.ndarray:
+        """(3, 3) camera matrix."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def fov_deg(self) -> tuple[float, float]:
+        """(horizontal, vertical) field of view in degrees."""
+        return (
+            math.degrees(2 * math.atan(self.width / (2 * self.fx))),
+            math.degrees(2 * math.atan(self.height / (2 * self.fy))),
+        )
+
+    def scaled(self, factor: float) -> CameraIntrinsics:
+        """The same camera at ``factor`` times the resolution (e.g. 0.25 for 160x120)."""
+        return CameraIntrinsics(
+            round(self.width * factor),
+            round(self.height * factor),
+            self.fx * factor,
+            self.fy * factor,
+            self.cx * factor,
+            self.cy * factor,
+        )
 
 
 @dataclass(frozen=True)

@@ -42,8 +42,9 @@ class ObjectCatalog(abc.ABC):
         """The categories this catalog can serve, in ``CATEGORIES`` order."""
 
     @abc.abstractmethod
-    def sample(self, category: str, rng: np.random.Generator,
-               variant: str | None = None) -> ObjectModel:
+    def sample(
+        self, category: str, rng: np.random.Generator, variant: str | None = None
+    ) -> ObjectModel:
         """A random object of ``category`` drawn with ``rng`` (optionally of one variant)."""
 
     @abc.abstractmethod
@@ -52,8 +53,9 @@ class ObjectCatalog(abc.ABC):
 
     def _check_category(self, category: str) -> None:
         if category not in self.categories():
-            raise ValueError(f"unknown category {category!r} for {self!r}; known: "
-                             f"{', '.join(self.categories())}")
+            raise ValueError(
+                f"unknown category {category!r} for {self!r}; known: {', '.join(self.categories())}"
+            )
 
 
 class ProceduralCatalog(ObjectCatalog):
@@ -70,8 +72,9 @@ class ProceduralCatalog(ObjectCatalog):
     def categories(self) -> tuple[str, ...]:
         return CATEGORIES
 
-    def sample(self, category: str, rng: np.random.Generator,
-               variant: str | None = None) -> ObjectModel:
+    def sample(
+        self, category: str, rng: np.random.Generator, variant: str | None = None
+    ) -> ObjectModel:
         self._check_category(category)
         seed = int(rng.integers(self.seeds.start, self.seeds.stop))
         return generate(category, seed, variant)
@@ -82,8 +85,10 @@ class ProceduralCatalog(ObjectCatalog):
         self._check_category(category)
         seed, variant = parse_key(category, key)
         if seed not in self.seeds:
-            raise ValueError(f"seed {seed} is outside the {self.split!r} split "
-                             f"[{self.seeds.start}, {self.seeds.stop})")
+            raise ValueError(
+                f"seed {seed} is outside the {self.split!r} split "
+                f"[{self.seeds.start}, {self.seeds.stop})"
+            )
         return generate(category, seed, variant)
 
 
@@ -99,12 +104,14 @@ def parse_key(category: str, key: int | str) -> tuple[int, str | None]:
     elif text.isdigit():
         return int(text), None
     elif text.startswith(category + "-"):
-        rest = text[len(category) + 1:]
+        rest = text[len(category) + 1 :]
         seed_txt, _, variant = rest.partition("-")
         if seed_txt.isdigit() and (not variant or variant in VARIANTS[category]):
             return int(seed_txt), (variant or None)
-    raise ValueError(f"bad procedural key {key!r} for {category!r}: expected a seed, "
-                     f"'{category}-<seed>[-<variant>]' or 'procedural:{category}:<seed>'")
+    raise ValueError(
+        f"bad procedural key {key!r} for {category!r}: expected a seed, "
+        f"'{category}-<seed>[-<variant>]' or 'procedural:{category}:<seed>'"
+    )
 
 
 class FolderCatalog(ObjectCatalog):
@@ -157,22 +164,29 @@ class FolderCatalog(ObjectCatalog):
         else:
             hits = [n for n in names if self._load(category, n).name == str(key)]
             if not hits:
-                raise ValueError(f"no {category!r} object named {key!r} in {self.directory}; "
-                                 f"known: {', '.join(names)}")
+                raise ValueError(
+                    f"no {category!r} object named {key!r} in {self.directory}; "
+                    f"known: {', '.join(names)}"
+                )
             stem = hits[0]
         return copy_model(self._load(category, stem))
 
-    def sample(self, category: str, rng: np.random.Generator,
-               variant: str | None = None) -> ObjectModel:
+    def sample(
+        self, category: str, rng: np.random.Generator, variant: str | None = None
+    ) -> ObjectModel:
         names = self.keys(category)
         if variant is not None:
             word = variant.replace("_", " ").lower()
-            names = tuple(n for n in names
-                          if word in self._load(category, n).label.lower()
-                          or word in n.replace("_", " ").lower())
+            names = tuple(
+                n
+                for n in names
+                if word in self._load(category, n).label.lower()
+                or word in n.replace("_", " ").lower()
+            )
             if not names:
-                raise ValueError(f"no {category!r} object matches variant {variant!r} in "
-                                 f"{self.directory}")
+                raise ValueError(
+                    f"no {category!r} object matches variant {variant!r} in {self.directory}"
+                )
         stem = names[int(rng.integers(len(names)))]
         return copy_model(self._load(category, stem))
 

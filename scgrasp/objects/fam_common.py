@@ -104,8 +104,9 @@ def loft(rings: np.ndarray, bottom: np.ndarray, top: np.ndarray) -> trimesh.Trim
     """
     rings = np.asarray(rings, dtype=float)
     m, n = rings.shape[:2]
-    verts = np.vstack([np.asarray(bottom, float)[None], rings.reshape(-1, 3),
-                       np.asarray(top, float)[None]])
+    verts = np.vstack(
+        [np.asarray(bottom, float)[None], rings.reshape(-1, 3), np.asarray(top, float)[None]]
+    )
     idx = 1 + np.arange(m * n).reshape(m, n)
     nxt = np.roll(idx, -1, axis=1)
     a, b = idx[:-1].ravel(), nxt[:-1].ravel()
@@ -196,8 +197,11 @@ def sweep(
     normal = np.cross(np.array([0.0, 0.0, 1.0]), tangent)
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
     up = np.array([0.0, 0.0, 1.0])
-    rings = (path[:, None, :] + section[..., :1] * normal[:, None, :]
-             + section[..., 1:] * up[None, None, :])
+    rings = (
+        path[:, None, :]
+        + section[..., :1] * normal[:, None, :]
+        + section[..., 1:] * up[None, None, :]
+    )
     return loft(rings, end_caps[0], end_caps[1])
 
 
@@ -277,8 +281,11 @@ def union(meshes: Sequence[trimesh.Trimesh], tolerance: float = 1e-5) -> trimesh
     # collapse the sub-micron edges and slivers booleans create, so the mesh survives float32
     out = out.simplify(tolerance)
     res = out.to_mesh()
-    mesh = trimesh.Trimesh(np.asarray(res.vert_properties[:, :3], dtype=float),
-                           np.asarray(res.tri_verts, dtype=np.int64), process=True)
+    mesh = trimesh.Trimesh(
+        np.asarray(res.vert_properties[:, :3], dtype=float),
+        np.asarray(res.tri_verts, dtype=np.int64),
+        process=True,
+    )
     pieces = mesh.split(only_watertight=False)
     if len(pieces) > 1:  # drop zero-volume slivers boolean ops leave where parts graze
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -304,8 +311,9 @@ def arc(center: Sequence[float], radius: float, a0: float, a1: float, n: int) ->
     return np.stack([center[0] + radius * np.cos(a), center[1] + radius * np.sin(a)], 1)
 
 
-def loft_hulls(mesh: trimesh.Trimesh, ring_size: int, rings_per_piece: int
-               ) -> list[trimesh.Trimesh]:
+def loft_hulls(
+    mesh: trimesh.Trimesh, ring_size: int, rings_per_piece: int
+) -> list[trimesh.Trimesh]:
     """Convex pieces of a ``loft`` mesh: hulls of runs of ``rings_per_piece`` + 1 rings.
 
     Relies on ``loft``'s vertex layout (bottom pole, rings of ``ring_size``, top pole), which

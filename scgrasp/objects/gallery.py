@@ -33,8 +33,9 @@ def face_colors(obj: ObjectModel) -> np.ndarray:
     return np.tile(np.asarray(obj.rgba, dtype=float), (n, 1))
 
 
-def draw(ax, obj: ObjectModel, elev: float = 28.0, azim: float = -58.0,
-         half_size: float | None = None) -> None:
+def draw(
+    ax, obj: ObjectModel, elev: float = 28.0, azim: float = -58.0, half_size: float | None = None
+) -> None:
     """Draw one object into a 3D axes with simple Lambert shading.
 
     ``half_size`` (m): half the side of the cube shown (default: fit the object); pass the same
@@ -53,8 +54,7 @@ def draw(ax, obj: ObjectModel, elev: float = 28.0, azim: float = -58.0,
     cols = face_colors(obj)
     cols[:, :3] = np.clip(cols[:, :3] * shade[:, None], 0.0, 1.0)
     cols[:, 3] = np.maximum(cols[:, 3], 0.55)
-    ax.add_collection3d(Poly3DCollection(tris, facecolors=cols, edgecolors=cols,
-                                         linewidths=0.25))
+    ax.add_collection3d(Poly3DCollection(tris, facecolors=cols, edgecolors=cols, linewidths=0.25))
     lo, hi = mesh.bounds
     c = (lo + hi) / 2
     r = half_size if half_size is not None else float(np.max(hi - lo)) / 2 * 0.9
@@ -69,12 +69,15 @@ def draw(ax, obj: ObjectModel, elev: float = 28.0, azim: float = -58.0,
 def title(obj: ObjectModel) -> str:
     """Two-line caption: label and colour, then size in cm and mass in g."""
     x, y, z = obj.extents * 100
-    return (f"{obj.color_name} {obj.label}\n{x:.1f}x{y:.1f}x{z:.1f} cm, {obj.mass * 1000:.0f} g"
-            f"\n{obj.name}")
+    return (
+        f"{obj.color_name} {obj.label}\n{x:.1f}x{y:.1f}x{z:.1f} cm, {obj.mass * 1000:.0f} g"
+        f"\n{obj.name}"
+    )
 
 
-def collect(objects_dir: str | None, per_category: int, split: str,
-            seed: int) -> dict[str, list[ObjectModel]]:
+def collect(
+    objects_dir: str | None, per_category: int, split: str, seed: int
+) -> dict[str, list[ObjectModel]]:
     """Objects to show per category (procedural: cycling variants; folder: the first few)."""
     from scgrasp.objects.catalog import open_catalog
     from scgrasp.objects.families import VARIANTS
@@ -85,8 +88,9 @@ def collect(objects_dir: str | None, per_category: int, split: str,
     for cat in catalog.categories():
         if objects_dir is None:
             variants = VARIANTS[cat]
-            rows[cat] = [catalog.sample(cat, rng, variants[j % len(variants)])
-                         for j in range(per_category)]
+            rows[cat] = [
+                catalog.sample(cat, rng, variants[j % len(variants)]) for j in range(per_category)
+            ]
         else:
             keys = catalog.keys(cat)[:per_category]
             rows[cat] = [catalog.get(cat, k) for k in keys]

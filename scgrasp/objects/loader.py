@@ -60,23 +60,43 @@ SIZE_RANGE: dict[str, tuple[float, float]] = {
     "hammer": (0.15, 0.50),
 }
 TYPICAL_SIZE: dict[str, float] = {
-    "apple": 0.07, "bottle": 0.22, "bowl": 0.15, "box": 0.12, "can": 0.12, "hammer": 0.30,
+    "apple": 0.07,
+    "bottle": 0.22,
+    "bowl": 0.15,
+    "box": 0.12,
+    "can": 0.12,
+    "hammer": 0.30,
 }
 # Candidate units, tried in this order: metres per file unit.
 UNIT_CANDIDATES: tuple[tuple[str, float], ...] = (
-    ("m", 1.0), ("mm", 0.001), ("cm", 0.01), ("inch", 0.0254),
+    ("m", 1.0),
+    ("mm", 0.001),
+    ("cm", 0.01),
+    ("inch", 0.0254),
 )
 DEFAULT_COLOR: dict[str, str] = {
-    "apple": "red", "bottle": "clear", "bowl": "white", "box": "brown", "can": "silver",
+    "apple": "red",
+    "bottle": "clear",
+    "bowl": "white",
+    "box": "brown",
+    "can": "silver",
     "hammer": "brown",
 }
 DEFAULT_MATERIAL: dict[str, str] = {
-    "apple": "organic", "bottle": "plastic", "bowl": "ceramic", "box": "cardboard",
-    "can": "metal", "hammer": "wood",
+    "apple": "organic",
+    "bottle": "plastic",
+    "bowl": "ceramic",
+    "box": "cardboard",
+    "can": "metal",
+    "hammer": "wood",
 }
 # Default mass (kg) per category when neither density nor mass is given; apples use a density.
 DEFAULT_MASS: dict[str, float] = {
-    "bottle": 0.3, "bowl": 0.3, "box": 0.3, "can": 0.35, "hammer": 0.6,
+    "bottle": 0.3,
+    "bowl": 0.3,
+    "box": 0.3,
+    "can": 0.35,
+    "hammer": 0.6,
 }
 APPLE_DENSITY = 830.0
 MASS_RANGE = (0.05, 1.0)
@@ -178,8 +198,7 @@ def _file_rgba(mesh: trimesh.Trimesh) -> tuple[float, float, float, float] | Non
     return None
 
 
-def _remesh_watertight(mesh: trimesh.Trimesh, resolution: int,
-                       max_faces: int) -> trimesh.Trimesh:
+def _remesh_watertight(mesh: trimesh.Trimesh, resolution: int, max_faces: int) -> trimesh.Trimesh:
     """Watertight surface around ``mesh`` via mesh2sdf + marching cubes (module step 5).
 
     The mesh is normalised into [-0.9, 0.9]^3, the unsigned distance field is computed on a
@@ -210,9 +229,12 @@ def _simplify(mesh: trimesh.Trimesh, max_faces: int) -> trimesh.Trimesh:
     """Manifold-preserving simplification (manifold3d) towards ``max_faces`` faces."""
     import manifold3d
 
-    man = manifold3d.Manifold(manifold3d.Mesh(
-        vert_properties=np.ascontiguousarray(mesh.vertices, dtype=np.float32),
-        tri_verts=np.ascontiguousarray(mesh.faces, dtype=np.uint32)))
+    man = manifold3d.Manifold(
+        manifold3d.Mesh(
+            vert_properties=np.ascontiguousarray(mesh.vertices, dtype=np.float32),
+            tri_verts=np.ascontiguousarray(mesh.faces, dtype=np.uint32),
+        )
+    )
     if man.status() != manifold3d.Error.NoError:
         return mesh
     tol = float(np.max(mesh.extents)) * 1e-3
@@ -220,8 +242,11 @@ def _simplify(mesh: trimesh.Trimesh, max_faces: int) -> trimesh.Trimesh:
     for _ in range(6):
         simp = man.simplify(tol)
         res = simp.to_mesh()
-        cand = trimesh.Trimesh(np.asarray(res.vert_properties[:, :3], float),
-                               np.asarray(res.tri_verts, np.int64), process=True)
+        cand = trimesh.Trimesh(
+            np.asarray(res.vert_properties[:, :3], float),
+            np.asarray(res.tri_verts, np.int64),
+            process=True,
+        )
         if cand.is_watertight and cand.volume > 0:
             best = cand
         if len(best.faces) <= max_faces:
@@ -306,8 +331,9 @@ def load_mesh_file(
         color_name = color_name or fc.nearest_color_name(rgba)
     elif color_name is not None:
         if color_name not in fc.PALETTE:
-            raise ValueError(f"{path}: unknown color_name {color_name!r}; known: "
-                             f"{', '.join(fc.PALETTE)}")
+            raise ValueError(
+                f"{path}: unknown color_name {color_name!r}; known: {', '.join(fc.PALETTE)}"
+            )
         rgba = fc.color_rgba(color_name)
     elif file_rgba is not None and len(file_rgba) >= 3:
         rgba = tuple(file_rgba[:3]) + ((file_rgba[3],) if len(file_rgba) > 3 else (1.0,))
@@ -356,10 +382,12 @@ def list_folder(directory: str | Path) -> dict[str, list[Path]]:
         if sub.name.startswith((".", "_")):
             continue
         if sub.name not in CATEGORIES:
-            raise ValueError(f"{sub}: unknown category folder {sub.name!r}; known: "
-                             f"{', '.join(CATEGORIES)}")
-        files = sorted(p for p in sub.iterdir()
-                       if p.is_file() and p.suffix.lower() in MESH_EXTENSIONS)
+            raise ValueError(
+                f"{sub}: unknown category folder {sub.name!r}; known: {', '.join(CATEGORIES)}"
+            )
+        files = sorted(
+            p for p in sub.iterdir() if p.is_file() and p.suffix.lower() in MESH_EXTENSIONS
+        )
         if files:
             out[sub.name] = files
     return out
@@ -374,8 +402,10 @@ def load_folder(directory: str | Path, **kwargs) -> dict[str, list[ObjectModel]]
         FileNotFoundError: ``directory`` missing. ValueError: unknown category folder or a bad
         mesh (the message names the file).
     """
-    return {cat: [load_mesh_file(p, cat, **kwargs) for p in files]
-            for cat, files in list_folder(directory).items()}
+    return {
+        cat: [load_mesh_file(p, cat, **kwargs) for p in files]
+        for cat, files in list_folder(directory).items()
+    }
 
 
 def copy_model(model: ObjectModel) -> ObjectModel:

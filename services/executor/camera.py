@@ -13,7 +13,6 @@ colour stream at 640x480 has fx ~ 615 and square pixels; its 69 deg HFOV applies
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,53 +20,11 @@ import pybullet
 from scipy import ndimage
 
 from scgrasp.geometry import look_at
+from scgrasp.types import CameraIntrinsics
 
 #: Default eye and look-at point (world, m): front-top view of the workspace from +x.
 DEFAULT_EYE: tuple[float, float, float] = (1.15, 0.0, 0.55)
 DEFAULT_TARGET: tuple[float, float, float] = (0.52, 0.0, 0.05)
-
-
-@dataclass(frozen=True)
-class CameraIntrinsics:
-    """Pinhole intrinsics in pixels (no distortion).
-
-    Attributes:
-        width: image columns.
-        height: image rows.
-        fx, fy: focal lengths in px.
-        cx, cy: principal point in px (continuous coordinates, top-left corner = (0, 0)).
-    """
-
-    width: int = 640
-    height: int = 480
-    fx: float = 615.0
-    fy: float = 615.0
-    cx: float = 320.0
-    cy: float = 240.0
-
-    @property
-    def K(self) -> np.ndarray:
-        """(3, 3) camera matrix."""
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
-
-    @property
-    def fov_deg(self) -> tuple[float, float]:
-        """(horizontal, vertical) field of view in degrees."""
-        return (
-            math.degrees(2 * math.atan(self.width / (2 * self.fx))),
-            math.degrees(2 * math.atan(self.height / (2 * self.fy))),
-        )
-
-    def scaled(self, factor: float) -> CameraIntrinsics:
-        """The same camera at ``factor`` times the resolution (e.g. 0.25 for 160x120)."""
-        return CameraIntrinsics(
-            round(self.width * factor),
-            round(self.height * factor),
-            self.fx * factor,
-            self.fy * factor,
-            self.cx * factor,
-            self.cy * factor,
-        )
 
 
 def default_extrinsics() -> np.ndarray:

@@ -17,7 +17,7 @@ import trimesh
 from scgrasp.errors import FailedPrecondition, InvalidArgument, NotFound, Unavailable
 from scgrasp.objects import CATEGORIES, ObjectModel, open_catalog
 from scgrasp.types import Camera as CameraInfo
-from scgrasp.types import CameraIntrinsics, Grasp, Plane, RGBDFrame
+from scgrasp.types import Grasp, Plane, RGBDFrame
 from services.executor.camera import Camera
 from services.executor.config import ExecutorConfig
 from services.executor.grasping import GraspParams, Outcome, execute_candidates
@@ -389,9 +389,8 @@ class Executor:
     # ------------------------------------------------------------------ capture
 
     def camera_info(self) -> CameraInfo:
-        k = self.camera.intrinsics
         return CameraInfo(
-            CameraIntrinsics(k.width, k.height, k.fx, k.fy, k.cx, k.cy),
+            self.camera.intrinsics,
             self.camera.cam_to_world.copy(),
             "d435i",
         )
