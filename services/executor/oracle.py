@@ -64,6 +64,8 @@ class OracleParams:
         top_down_cone_deg: approaches within this angle of straight down are preferred.
         com_scale: length scale of the centre-of-mass term (the lever arm of gravity about the
             closing axis, i.e. the torque the pads must resist by torsional friction alone).
+        max_lever: grasps whose gravity lever arm about the closing axis exceeds this are
+            dropped (kept only when no grasp is nearer), m.
         weights: antipodal, centre of mass, verticality, pad coverage.
         nms_distance / nms_angle_deg: two grasps closer than both are duplicates.
         max_collision_checks: cap on collision-checked candidates.
@@ -79,7 +81,7 @@ class OracleParams:
     depths: tuple[float, ...] = (-0.012, -0.006, 0.0, 0.01, 0.02)
     pad_y: tuple[float, ...] = (-0.008, 0.0, 0.008)
     pad_z: tuple[float, ...] = (0.008, -0.004, -0.016, -0.028)
-    fingertip_clearance: float = 0.01
+    fingertip_clearance: float = 0.004
     clearance: float = 0.0015
     point_spacing: float = 0.004
     finger_spacing: float = 0.0025
@@ -90,6 +92,7 @@ class OracleParams:
     max_batches: int = 40
     top_down_cone_deg: float = 40.0
     com_scale: float = 0.04
+    max_lever: float = 0.035
     weights: tuple[float, float, float, float] = (0.3, 0.3, 0.25, 0.15)
     nms_distance: float = 0.01
     nms_angle_deg: float = 20.0
@@ -271,6 +274,13 @@ def oracle_grasps(
     rel = com - poses[:, :3, 3]
     x = poses[:, :3, 0]
     dist = np.abs(np.sum(np.cross(rel, down) * x, axis=1))  # gravity lever arm about the axis
+    # the pads resist gravity's torque about the closing axis by torsional friction alone:
+    # grasps far from the centre of mass let long, heavy objects (hammers) swing out
+    near = dist <= p.max_lever
+    if near.any():
+        poses, widths, quality, coverage, openings, dist = (
+            a[near] for a in (poses, widths, quality, coverage, openings, dist)
+        )
     vert_ang = np.arccos(np.clip(poses[:, :3, 2] @ down, -1.0, 1.0))
     q_com = np.exp(-dist / p.com_scale)
     q_vert = np.clip(1.0 - vert_ang / (np.pi / 2), 0.0, 1.0)
