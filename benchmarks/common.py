@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import platform
@@ -19,10 +20,15 @@ RESULTS = ROOT / "benchmarks" / "results"
 def git_commit() -> str:
     """The HEAD commit, with '-dirty' when tracked files differ from it."""
     try:
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
-                             text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=ROOT, capture_output=True, text=True).stdout.strip()
+        sha = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+        ).stdout.strip()
         return sha + ("-dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
@@ -38,10 +44,8 @@ def machine_info() -> dict[str, Any]:
     except OSError:
         pass
     mem_gb = None
-    try:
+    with contextlib.suppress(ValueError, OSError):
         mem_gb = round(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30, 1)
-    except (ValueError, OSError):
-        pass
     return {
         "cpu": cpu,
         "cores": os.cpu_count(),
@@ -62,12 +66,19 @@ def percentiles(values, ps=(50, 90, 95, 99)) -> dict[str, float]:
 def write_results(name: str, data: dict[str, Any], markdown: str, out_dir: Path = RESULTS) -> Path:
     """Write ``<name>.json`` (with commit, machine and time added) and ``<name>.md``."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    record = {"benchmark": name, "commit": git_commit(), "machine": machine_info(),
-              "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), **data}
+    record = {
+        "benchmark": name,
+        "commit": git_commit(),
+        "machine": machine_info(),
+        "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        **data,
+    }
     path = out_dir / f"{name}.json"
     path.write_text(json.dumps(record, indent=2, sort_keys=False, default=float) + "\n")
-    header = (f"# {name} benchmark\n\ncommit `{record['commit']}` on {record['machine']['cpu']} "
-              f"({record['machine']['cores']} cores), {record['date']}\n\n")
+    header = (
+        f"# {name} benchmark\n\ncommit `{record['commit']}` on {record['machine']['cpu']} "
+        f"({record['machine']['cores']} cores), {record['date']}\n\n"
+    )
     (out_dir / f"{name}.md").write_text(header + markdown.rstrip() + "\n")
     return path
 

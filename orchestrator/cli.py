@@ -103,7 +103,6 @@ def pick(args: argparse.Namespace) -> int:
             pb.ExecuteRequest(
                 candidates=[convert.to_grasp(g) for g in grasps],
                 target_id=target.id,
-                remove_on_success=True,
             ),
             timeout=600,
         )

@@ -122,6 +122,12 @@ def test_oracle_grasp_on_isolated_object_succeeds(stub, category, seed):
     final = resp.attempts[resp.executed_index]
     assert final.outcome == pb.OUTCOME_SUCCESS and final.lifted_m > 0.08
     assert all(a.outcome == pb.OUTCOME_SKIPPED for a in resp.attempts[resp.executed_index + 1 :])
+    # clutter removal: the picked object leaves the scene and the frame
+    picked = next(o for o in resp.scene.objects if o.id == scene.target_id)
+    assert picked.removed
+    cap = s.Capture(pb.CaptureRequest(with_ground_truth=True))
+    seg = convert.from_tensor(cap.instance_mask, "mask")
+    assert not (seg == picked.segmentation_id).any()
 
 
 def test_grasp_through_the_table_finds_no_plan(stub):

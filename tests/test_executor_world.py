@@ -21,8 +21,14 @@ def cache_dir(tmp_path_factory):
 @pytest.fixture(scope="module")
 def world_with_objects(cache_dir):
     w = World(cache_dir=cache_dir)
-    specs = [("bowl", 0.50, 0.10), ("hammer", 0.60, -0.12), ("bottle", 0.45, -0.03),
-             ("can", 0.65, 0.15), ("box", 0.40, 0.20), ("apple", 0.56, 0.02)]
+    specs = [
+        ("bowl", 0.50, 0.10),
+        ("hammer", 0.60, -0.12),
+        ("bottle", 0.45, -0.03),
+        ("can", 0.65, 0.15),
+        ("box", 0.40, 0.20),
+        ("apple", 0.56, 0.02),
+    ]
     for i, (cat, x, y) in enumerate(specs):
         obj = generate(cat, 100 + i)
         z = -obj.mesh.vertices[:, 2].min() + 0.01
@@ -45,10 +51,12 @@ def _raycast_depth(world: World, camera: Camera) -> tuple[np.ndarray, np.ndarray
     for b in bodies:
         m, pose = world.objects[b].model.mesh, world.object_pose(b)
         v = m.vertices @ pose[:3, :3].T + pose[:3, 3]
-        scene.add_triangles(o3d.core.Tensor(v.astype(np.float32)),
-                            o3d.core.Tensor(m.faces.astype(np.uint32)))
-    ans = scene.cast_rays(o3d.core.Tensor(pixel_rays(camera.intrinsics, camera.cam_to_world)
-                                          .astype(np.float32)))
+        scene.add_triangles(
+            o3d.core.Tensor(v.astype(np.float32)), o3d.core.Tensor(m.faces.astype(np.uint32))
+        )
+    ans = scene.cast_rays(
+        o3d.core.Tensor(pixel_rays(camera.intrinsics, camera.cam_to_world).astype(np.float32))
+    )
     t = ans["t_hit"].numpy()
     ids = ans["geometry_ids"].numpy()
     seg = np.where(np.isfinite(t), np.asarray(bodies)[np.minimum(ids, len(bodies) - 1)], -1)
@@ -128,8 +136,9 @@ def test_bowl_collision_is_concave(cache_dir):
         body = w.add_object(bowl, [0.5, 0.0, -bowl.mesh.vertices[:, 2].min() + 0.002])
         assert w.objects[body].n_parts > 1
         w.settle(0.5)
-        rim = (w.object_pose(body)[:3, :3] @ bowl.mesh.vertices.T).T[:, 2].max() \
-            + w.object_pose(body)[2, 3]
+        rim = (w.object_pose(body)[:3, :3] @ bowl.mesh.vertices.T).T[:, 2].max() + w.object_pose(
+            body
+        )[2, 3]
         col = w.client.createCollisionShape(pybullet.GEOM_SPHERE, radius=0.015)
         vis = w.client.createVisualShape(pybullet.GEOM_SPHERE, radius=0.015)
         ball = w.client.createMultiBody(0.02, col, vis, [0.5, 0.0, rim + 0.05])
@@ -185,8 +194,9 @@ def test_clutter_bands(builder, clutter):
         hidden = [b for b in builder.world.object_ids if b != s.target.body]
         poses = {b: builder.world.object_pose(b) for b in hidden}
         for b in hidden:
-            builder.world.client.resetBasePositionAndOrientation(b, [5.0 + b, 5.0, 1.0],
-                                                                 [0, 0, 0, 1])
+            builder.world.client.resetBasePositionAndOrientation(
+                b, [5.0 + b, 5.0, 1.0], [0, 0, 0, 1]
+            )
         alone = (cam.render(builder.world).seg == s.target.body).sum()
         for b in hidden:
             builder.world.set_object_pose(b, poses[b])
@@ -197,8 +207,10 @@ def test_clutter_bands(builder, clutter):
 def test_layouts_contain_the_right_objects(builder):
     a = builder.build(SceneSpec(seed=5, layout="A", clutter="easy"))
     targets = [o for o in a.objects if o.is_target]
-    assert [(o.category, o.label) for o in targets] == [("can", "pringles can"),
-                                                        ("box", "wooden block")]
+    assert [(o.category, o.label) for o in targets] == [
+        ("can", "pringles can"),
+        ("box", "wooden block"),
+    ]
     others = [o.category for o in a.objects if not o.is_target]
     assert 3 <= len(others) <= 5 and set(others) <= {"apple", "bottle", "bowl", "hammer"}
     b = builder.build(SceneSpec(seed=5, layout="B", clutter="easy"))

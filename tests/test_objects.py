@@ -117,11 +117,13 @@ def test_deterministic_and_varied(category):
     assert (a.rgba, a.density, a.friction, a.label) == (b.rgba, b.density, b.friction, b.label)
     c = generate(category, 8)
     assert a.mesh.vertices.shape != c.mesh.vertices.shape or not np.allclose(
-        a.mesh.vertices, c.mesh.vertices)
+        a.mesh.vertices, c.mesh.vertices
+    )
     # naming the variant the seed would have drawn gives the identical shape
     same = [generate(category, 7, v) for v in VARIANTS[category]]
-    matches = [o for o in same
-               if np.array_equal(o.mesh.vertices, a.mesh.vertices) and o.rgba == a.rgba]
+    matches = [
+        o for o in same if np.array_equal(o.mesh.vertices, a.mesh.vertices) and o.rgba == a.rgba
+    ]
     assert len(matches) == 1
 
 
@@ -179,8 +181,9 @@ def object_dir(tmp_path):
     m.apply_transform(Y_UP_TO_FILE)
     m.apply_scale(1000.0)
     m.export(tmp_path / "bottle" / "bottle_mm.stl")
-    (tmp_path / "bottle" / "bottle_mm.json").write_text(json.dumps(
-        {"up": "y", "scale": 0.001, "color_name": "navy blue", "label": "water bottle"}))
+    (tmp_path / "bottle" / "bottle_mm.json").write_text(
+        json.dumps({"up": "y", "scale": 0.001, "color_name": "navy blue", "label": "water bottle"})
+    )
     m.export(tmp_path / "bottle" / "bottle_mm_guess.ply")  # no sidecar: up from meta.json
     (tmp_path / "bottle" / "meta.json").write_text(json.dumps({"bottle_mm_guess": {"up": "y"}}))
     orig["bottle_mm"] = orig["bottle_mm_guess"] = bottle
@@ -287,8 +290,9 @@ def test_procedural_catalog():
     assert obj.label == "pringles can"
     again = cat.get("can", obj.name)
     assert np.array_equal(again.mesh.vertices, obj.mesh.vertices)
-    assert np.array_equal(cat.get("bowl", "procedural:bowl:42").mesh.vertices,
-                          generate("bowl", 42).mesh.vertices)
+    assert np.array_equal(
+        cat.get("bowl", "procedural:bowl:42").mesh.vertices, generate("bowl", 42).mesh.vertices
+    )
     assert cat.get("bowl", 42).name == "bowl-00042"
     with pytest.raises(ValueError):
         cat.get("bowl", "can-00042")

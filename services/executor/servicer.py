@@ -188,7 +188,7 @@ class ExecutorServicer(executor_pb2_grpc.ExecutorServiceServicer):
         result = self._core.execute(
             grasps,
             target_id=request.target_id or None,
-            remove_on_success=request.remove_on_success,
+            remove_on_success=not request.keep_object,
             hold_s=request.hold_s or None,
         )
         return pb.ExecuteResponse(

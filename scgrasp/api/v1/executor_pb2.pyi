@@ -175,16 +175,16 @@ class CaptureResponse(_message.Message):
     def __init__(self, frame: _Optional[_Union[_types_pb2.RGBDFrame, _Mapping]] = ..., instance_mask: _Optional[_Union[_types_pb2.Tensor, _Mapping]] = ..., objects: _Optional[_Iterable[_Union[ObjectState, _Mapping]]] = ..., timings: _Optional[_Union[_types_pb2.Timings, _Mapping]] = ...) -> None: ...
 
 class ExecuteRequest(_message.Message):
-    __slots__ = ("candidates", "target_id", "remove_on_success", "hold_s")
+    __slots__ = ("candidates", "target_id", "keep_object", "hold_s")
     CANDIDATES_FIELD_NUMBER: _ClassVar[int]
     TARGET_ID_FIELD_NUMBER: _ClassVar[int]
-    REMOVE_ON_SUCCESS_FIELD_NUMBER: _ClassVar[int]
+    KEEP_OBJECT_FIELD_NUMBER: _ClassVar[int]
     HOLD_S_FIELD_NUMBER: _ClassVar[int]
     candidates: _containers.RepeatedCompositeFieldContainer[_types_pb2.Grasp]
     target_id: str
-    remove_on_success: bool
+    keep_object: bool
     hold_s: float
-    def __init__(self, candidates: _Optional[_Iterable[_Union[_types_pb2.Grasp, _Mapping]]] = ..., target_id: _Optional[str] = ..., remove_on_success: _Optional[bool] = ..., hold_s: _Optional[float] = ...) -> None: ...
+    def __init__(self, candidates: _Optional[_Iterable[_Union[_types_pb2.Grasp, _Mapping]]] = ..., target_id: _Optional[str] = ..., keep_object: _Optional[bool] = ..., hold_s: _Optional[float] = ...) -> None: ...
 
 class Attempt(_message.Message):
     __slots__ = ("index", "outcome", "detail", "plan_s", "execute_s", "sim_s", "lifted_m", "final_width", "held_object_id")

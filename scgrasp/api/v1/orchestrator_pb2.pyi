@@ -67,16 +67,16 @@ class PlanResponse(_message.Message):
     def __init__(self, mask: _Optional[_Union[_types_pb2.Mask, _Mapping]] = ..., category: _Optional[str] = ..., category_confidence: _Optional[float] = ..., partial: _Optional[_Union[_types_pb2.PointCloud, _Mapping]] = ..., completed: _Optional[_Union[_types_pb2.Mesh, _Mapping]] = ..., grasps: _Optional[_Iterable[_Union[_types_pb2.Grasp, _Mapping]]] = ..., in_cone: _Optional[_Iterable[bool]] = ..., timings: _Optional[_Union[_types_pb2.Timings, _Mapping]] = ...) -> None: ...
 
 class PickRequest(_message.Message):
-    __slots__ = ("prompt", "category", "options", "remove_on_success")
+    __slots__ = ("prompt", "category", "options", "keep_object")
     PROMPT_FIELD_NUMBER: _ClassVar[int]
     CATEGORY_FIELD_NUMBER: _ClassVar[int]
     OPTIONS_FIELD_NUMBER: _ClassVar[int]
-    REMOVE_ON_SUCCESS_FIELD_NUMBER: _ClassVar[int]
+    KEEP_OBJECT_FIELD_NUMBER: _ClassVar[int]
     prompt: str
     category: str
     options: PlanOptions
-    remove_on_success: bool
-    def __init__(self, prompt: _Optional[str] = ..., category: _Optional[str] = ..., options: _Optional[_Union[PlanOptions, _Mapping]] = ..., remove_on_success: _Optional[bool] = ...) -> None: ...
+    keep_object: bool
+    def __init__(self, prompt: _Optional[str] = ..., category: _Optional[str] = ..., options: _Optional[_Union[PlanOptions, _Mapping]] = ..., keep_object: _Optional[bool] = ...) -> None: ...
 
 class PickResponse(_message.Message):
     __slots__ = ("plan", "attempts", "success", "timings")

@@ -1,0 +1,1 @@
+"""Category-level shape completion (Diffusion-SDF-like): data pipeline, model, training."""

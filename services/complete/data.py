@@ -1,0 +1,943 @@
+"""Training data for category-level shape completion: partial views + SDF samples per shape.
+
+For each shape of one category this module
+
+1. finds the poses the shape rests in on a table (PyBullet DIRECT: drop from random rotations onto
+   a plane, let it settle, cluster the settled "up" directions) and poses each view in one of them
+   with a random turn about vertical, or (a fraction of views) in a fully random rotation;
+2. places a virtual D435-like camera 0.5-0.9 m away at 20-60 degrees elevation looking at the
+   shape, raycasts a depth image with Open3D ``RaycastingScene`` (640x480, fx=fy=615), adds
+   z-dependent Gaussian depth noise and edge / grazing-angle dropouts and back-projects the object
+   pixels to a partial cloud in the world frame (table plane z=0, +z up);
+3. occludes the view as clutter does (a box or cylinder standing on the table between the camera
+   and the shape, or a straight image-space cut of the mask), removing 0-60% of the visible pixels,
+   and records the visible fraction;
+4. samples the shape's SDF (70% near the surface, 30% uniform in the category's fixed cube) and
+   clean surface points with normals, all in the view's *canonical frame* (see
+   ``canonical_from_observation``), the frame the model works in.
+
+One compressed ``.npz`` per shape holds all its views; ``manifest.json`` records the settings.
+``services/complete/README.md`` documents every array. Deterministic by ``--seed``.
+
+CLI::
+
+    python -m services.complete.data --category bottle --num-shapes 30 --views-per-shape 4 \
+        --out data/complete/bottle [--objects DIR] [--split train] [--seed 0] [--workers 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+log = logging.getLogger(__name__)
+
+FORMAT_VERSION = 1
+
+# --------------------------------------------------------------------------- cube per category
+
+#: Half-size (metres) of the fixed normalisation cube per category (see ``Cube``); it must cover the
+#: largest object of the category as seen from any resting pose, with the origin at the visible
+#: points' footprint centroid (which can sit several cm off the object's centre). The manifest
+#: records the fraction of surface points that fell outside (``outside_cube_fraction``).
+CUBE_HALF: dict[str, float] = {
+    "apple": 0.08,
+    "bowl": 0.15,
+    "can": 0.17,
+    "bottle": 0.20,
+    "box": 0.22,
+    "hammer": 0.24,
+}
+DEFAULT_CUBE_HALF = 0.20
+CUBE_Z_MIN = -0.02
+#: The cube is shifted away from the camera (+x) by this fraction of its half-size: the hidden
+#: part of an object lies behind its visible points, so shapes reach further along +x than -x.
+CUBE_X_SHIFT = 0.1
+
+
+@dataclass(frozen=True)
+class Cube:
+    """Axis-aligned normalisation cube in the canonical frame (metres): x in
+    [(s - 1) half, (s + 1) half] with s = ``CUBE_X_SHIFT``, y in [-half, half],
+    z in [``CUBE_Z_MIN``, ``CUBE_Z_MIN`` + 2 half].
+
+    ``normalised = (p - center) / half`` maps the cube to [-1, 1]^3.
+    """
+
+    half: float
+    center: tuple[float, float, float]
+
+    @classmethod
+    def for_category(cls, category: str, half: float | None = None) -> Cube:
+        """The category's cube from ``CUBE_HALF`` (``DEFAULT_CUBE_HALF`` when not listed)."""
+        h = float(half if half is not None else CUBE_HALF.get(category, DEFAULT_CUBE_HALF))
+        return cls(half=h, center=(CUBE_X_SHIFT * h, 0.0, CUBE_Z_MIN + h))
+
+    @property
+    def lo(self) -> np.ndarray:
+        """(3,) lower corner, metres."""
+        return np.asarray(self.center) - self.half
+
+    @property
+    def hi(self) -> np.ndarray:
+        """(3,) upper corner, metres."""
+        return np.asarray(self.center) + self.half
+
+
+# --------------------------------------------------------------------------- settings
+
+
+@dataclass
+class DataConfig:
+    """Every knob of the pipeline (recorded in the manifest). Lengths in metres, angles degrees."""
+
+    # camera (D435i-like colour-aligned depth)
+    width: int = 640
+    height: int = 480
+    fx: float = 615.0
+    fy: float = 615.0
+    cx: float = 320.0
+    cy: float = 240.0
+    distance_range: tuple[float, float] = (0.5, 0.9)
+    elevation_range_deg: tuple[float, float] = (20.0, 60.0)
+    target_jitter: float = 0.03
+    # poses
+    drops: int = 32
+    cluster_angle_deg: float = 10.0
+    upright_fraction: float = 0.35
+    random_rotation_fraction: float = 0.2
+    # sensor noise: sigma_z = depth_sigma_07 * (z / 0.7)^2, divided by max(|cos(incidence)|, 0.3)
+    depth_sigma_07: float = 0.0015
+    edge_dropout: float = 0.5
+    grazing_cos: float = 0.15
+    grazing_dropout: float = 0.5
+    random_dropout: float = 0.01
+    # occlusion
+    occlusion_prob: float = 0.75
+    max_removed: float = 0.6
+    occluder_weights: tuple[float, float, float] = (0.4, 0.3, 0.3)  # box, cylinder, image cut
+    occluder_tries: int = 6
+    min_visible_pixels: int = 60
+    # samples
+    partial_points: int = 2048
+    sdf_samples: int = 8192
+    near_fractions: tuple[float, float] = (0.45, 0.25)
+    near_sigmas: tuple[float, float] = (0.005, 0.02)
+    surface_points: int = 2048
+    sign_rays: int = 3
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict (tuples become lists)."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> DataConfig:
+        """Inverse of ``to_dict``; unknown keys are ignored."""
+        known = {f.name: f for f in fields(cls)}
+        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in known}
+        return cls(**kw)
+
+    @property
+    def intrinsics(self) -> np.ndarray:
+        """(3, 3) pinhole matrix K (pixel centres at u + 0.5)."""
+        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1]], dtype=float)
+
+
+OCCLUSION_KINDS = ("none", "box", "cylinder", "cut")
+POSE_KINDS = ("dropped", "random", "upright")
+
+# --------------------------------------------------------------------------- geometry helpers
+
+
+def _rot_z(psi: float) -> np.ndarray:
+    c, s = np.cos(psi), np.sin(psi)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+    """(3, 3) uniformly random rotation (from a random unit quaternion)."""
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    x, y, z, w = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _transform(m: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return p @ m[:3, :3].T + m[:3, 3]
+
+
+def _look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """(4, 4) world_from_camera, OpenCV convention (x right, y down, z forward), z-up world."""
+    z = target - eye
+    z = z / np.linalg.norm(z)
+    x = np.cross(z, np.array([0.0, 0.0, 1.0]))
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x, y, z, eye
+    return m
+
+
+def canonical_from_observation(
+    points_world: np.ndarray, camera_position_world: np.ndarray
+) -> np.ndarray:
+    """The model's canonical frame for one observation, as a (4, 4) ``world_from_canonical``.
+
+    Needs gravity (world +z up, table at z=0) and the camera position. Origin: (mean x, mean y)
+    of the visible points, z=0 (their footprint centroid on the table). Axes: z stays up; the
+    frame is turned about z so that the camera lies on the canonical -x axis (canonical
+    camera position = (-d, 0, h) with d > 0). Metric scale (no normalisation).
+
+    Args:
+        points_world: (N, 3) float partial cloud, metres, world frame.
+        camera_position_world: (3,) camera centre, metres, world frame.
+    """
+    o = np.array([points_world[:, 0].mean(), points_world[:, 1].mean(), 0.0])
+    d = np.asarray(camera_position_world, dtype=float)[:2] - o[:2]
+    n = float(np.linalg.norm(d))
+    d = d / n if n > 1e-9 else np.array([1.0, 0.0])
+    ex = np.array([-d[0], -d[1], 0.0])
+    ez = np.array([0.0, 0.0, 1.0])
+    ey = np.cross(ez, ex)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = ex, ey, ez, o
+    return m
+
+
+def sample_surface(
+    mesh: trimesh.Trimesh, n: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Area-weighted surface samples: ((n, 3) points, (n, 3) unit face normals), mesh frame."""
+    tri = mesh.triangles
+    area = mesh.area_faces
+    face = rng.choice(len(area), size=n, p=area / area.sum())
+    r1, r2 = rng.random((2, n))
+    s = np.sqrt(r1)
+    w = np.stack([1 - s, s * (1 - r2), s * r2], 1)
+    pts = np.einsum("nk,nkd->nd", w, tri[face])
+    return pts, np.asarray(mesh.face_normals[face])
+
+
+# --------------------------------------------------------------------------- shapes
+
+
+@dataclass
+class Shape:
+    """What the pipeline needs of an object: a watertight mesh (metres, origin at the COM)."""
+
+    name: str
+    source: str
+    mesh: trimesh.Trimesh
+
+
+def _primitive(category: str, rng: np.random.Generator) -> trimesh.Trimesh:
+    """A crude stand-in per category, used only while ``scgrasp.objects`` has no ``generate``."""
+    u = rng.uniform
+    if category == "box":
+        m = trimesh.creation.box(extents=np.sort(u([0.04, 0.05, 0.08], [0.08, 0.16, 0.25])))
+    elif category in ("bottle", "can"):
+        tall = category == "bottle"
+        r, h = (u(0.03, 0.045), u(0.18, 0.28)) if tall else (u(0.03, 0.04), u(0.08, 0.2))
+        m = trimesh.creation.cylinder(radius=r, height=h, sections=48)
+        if category == "bottle":
+            neck = trimesh.creation.cylinder(radius=0.013, height=0.05, sections=24)
+            neck.apply_translation([0, 0, h / 2 + 0.02])
+            m = trimesh.boolean.union([m, neck], engine="manifold")
+    elif category == "apple":
+        m = trimesh.creation.icosphere(subdivisions=3, radius=u(0.028, 0.037))
+        m.apply_scale([1.0, 1.0, u(0.82, 1.0)])
+    elif category == "hammer":
+        length = u(0.22, 0.35)
+        handle = trimesh.creation.box(extents=[length, 0.025, 0.02])
+        head = trimesh.creation.box(extents=[0.03, u(0.08, 0.12), 0.025])
+        head.apply_translation([length / 2, 0, 0])
+        m = trimesh.boolean.union([handle, head], engine="manifold")
+    else:  # bowl and anything else: a lathed cup wall
+        r, h, t = u(0.056, 0.088), u(0.045, 0.08), 0.006
+        prof = np.array([[0, 0], [r * 0.5, 0], [r, h], [r - t, h], [r * 0.5 - t, t], [0, t]])
+        m = trimesh.creation.revolve(prof, sections=48)
+    m.apply_translation(-m.center_mass)
+    return m
+
+
+def shape_source(
+    category: str, objects_dir: str | None, split: str
+) -> Callable[[int, np.random.Generator], Shape]:
+    """A function ``(index, rng) -> Shape`` drawing shapes of ``category``.
+
+    Uses ``scgrasp.objects.open_catalog(objects_dir, split).sample(category, rng)`` when the
+    objects package exports it; otherwise ``scgrasp.objects.generate`` with train/test seed
+    ranges; otherwise crude trimesh primitives (development only, logged as a warning).
+    """
+    try:
+        from scgrasp.objects import open_catalog  # type: ignore[attr-defined]
+
+        catalog = open_catalog(objects_dir, split=split)
+
+        def from_catalog(index: int, rng: np.random.Generator) -> Shape:
+            obj = catalog.sample(category, rng)
+            return Shape(obj.name, obj.source, obj.mesh)
+
+        return from_catalog
+    except ImportError:
+        pass
+    try:
+        from scgrasp.objects import generate  # type: ignore[attr-defined]
+
+        base = 0 if split == "train" else 1_000_000
+
+        def from_generate(index: int, rng: np.random.Generator) -> Shape:
+            obj = generate(category, base + index)
+            return Shape(obj.name, obj.source, obj.mesh)
+
+        return from_generate
+    except ImportError:
+        log.warning("scgrasp.objects exports no catalog/generate: using trimesh primitives")
+
+    def from_primitive(index: int, rng: np.random.Generator) -> Shape:
+        return Shape(
+            f"{category}-prim-{index:05d}",
+            f"primitive:{category}:{index}",
+            _primitive(category, rng),
+        )
+
+    return from_primitive
+
+
+# --------------------------------------------------------------------------- resting poses
+
+
+@dataclass
+class RestingPoses:
+    """Settled orientations of a shape on a plane.
+
+    Attributes:
+        rotations: (D, 3, 3) world_from_object rotations, one per drop (yaw as it landed).
+        cluster: (D,) int cluster index per drop (clusters of the object-frame up direction).
+        cluster_up: (C, 3) unit up direction (world +z) in the object frame per cluster.
+        cluster_count: (C,) drops per cluster.
+    """
+
+    rotations: np.ndarray
+    cluster: np.ndarray
+    cluster_up: np.ndarray
+    cluster_count: np.ndarray
+
+
+def resting_poses(
+    mesh: trimesh.Trimesh, drops: int, rng: np.random.Generator, cluster_angle_deg: float = 10.0
+) -> RestingPoses:
+    """Drop the shape's convex hull on a plane ``drops`` times from random rotations.
+
+    Resting on a plane depends only on the convex hull and the centre of mass (the mesh origin),
+    so the hull is exact here. PyBullet DIRECT, dt 1/240 s, settles when the body is slow for
+    0.1 s (at most 6 s simulated per drop).
+    """
+    import pybullet as p
+
+    cid = p.connect(p.DIRECT)
+    try:
+        p.setGravity(0, 0, -9.81, physicsClientId=cid)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=1 / 240,
+            numSolverIterations=50,
+            deterministicOverlappingPairs=1,
+            physicsClientId=cid,
+        )
+        plane = p.createMultiBody(
+            0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid), physicsClientId=cid
+        )
+        hull = mesh.convex_hull
+        verts = np.asarray(hull.vertices)
+        col = p.createCollisionShape(p.GEOM_MESH, vertices=verts.tolist(), physicsClientId=cid)
+        body = p.createMultiBody(0.3, col, physicsClientId=cid)
+        for b in (plane, body):
+            p.changeDynamics(
+                b,
+                -1,
+                lateralFriction=0.6,
+                rollingFriction=0.0,
+                spinningFriction=0.002,
+                restitution=0.0,
+                physicsClientId=cid,
+            )
+        rots = []
+        for _ in range(drops):
+            r0 = _random_rotation(rng)
+            z0 = -float((verts @ r0.T)[:, 2].min()) + 0.003
+            quat = _quat_from_matrix(r0)
+            p.resetBasePositionAndOrientation(body, [0, 0, z0], quat, physicsClientId=cid)
+            # a small random spin breaks balances on edges and vertices
+            p.resetBaseVelocity(body, [0, 0, 0], rng.normal(size=3).tolist(), physicsClientId=cid)
+            rots.append(_settle(p, cid, body))
+    finally:
+        p.disconnect(cid)
+    rots = np.stack(rots)
+    ups = rots[:, 2, :]  # R^T e_z: world up in the object frame
+    cos_t = np.cos(np.radians(cluster_angle_deg))
+    centers: list[np.ndarray] = []
+    labels = np.zeros(len(ups), dtype=np.int64)
+    for i, u in enumerate(ups):
+        for c, cu in enumerate(centers):
+            if float(u @ cu) > cos_t:
+                labels[i] = c
+                break
+        else:
+            centers.append(u)
+            labels[i] = len(centers) - 1
+    counts = np.bincount(labels, minlength=len(centers))
+    return RestingPoses(rots, labels, np.stack(centers), counts)
+
+
+def _settle(p, cid: int, body: int, max_steps: int = 2400) -> np.ndarray:
+    """Step until the body is slow for 0.25 s and then keeps its orientation for 0.5 s more.
+
+    Returns the (3, 3) world_from_object rotation it came to rest in.
+    """
+    slow, step, ref, ref_step = 0, 0, None, 0
+    while step < max_steps:
+        p.stepSimulation(physicsClientId=cid)
+        step += 1
+        if step % 6:
+            continue
+        lin, ang = p.getBaseVelocity(body, physicsClientId=cid)
+        slow = slow + 1 if (np.linalg.norm(lin) < 2e-3 and np.linalg.norm(ang) < 2e-2) else 0
+        q = p.getBasePositionAndOrientation(body, physicsClientId=cid)[1]
+        rot = np.asarray(p.getMatrixFromQuaternion(q)).reshape(3, 3)
+        if slow < 10 or step < 240:
+            ref = None
+            continue
+        if ref is None:
+            ref, ref_step = rot, step
+        elif step - ref_step >= 120:
+            if float(np.trace(ref.T @ rot)) > 1 + 2 * np.cos(np.radians(1.0)):
+                return rot
+            ref = None
+    q = p.getBasePositionAndOrientation(body, physicsClientId=cid)[1]
+    return np.asarray(p.getMatrixFromQuaternion(q)).reshape(3, 3)
+
+
+def _quat_from_matrix(r: np.ndarray) -> list[float]:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(r).as_quat().tolist()
+
+
+# --------------------------------------------------------------------------- one view
+
+
+@dataclass
+class View:
+    """One simulated observation (arrays as documented in README.md)."""
+
+    partial_points: np.ndarray
+    partial_count: int
+    sdf_points: np.ndarray
+    sdf_values: np.ndarray
+    surface_points: np.ndarray
+    surface_normals: np.ndarray
+    world_from_canonical: np.ndarray
+    world_from_object: np.ndarray
+    world_from_camera: np.ndarray
+    visible_fraction: float
+    occlusion_kind: int
+    pose_kind: int
+    pose_cluster: int
+    outside_cube_fraction: float
+    seconds: float = 0.0
+    extras: dict = field(default_factory=dict)
+
+
+def _o3d_scene(meshes: list[trimesh.Trimesh]):
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    for m in meshes:
+        scene.add_triangles(
+            o3d.core.Tensor(np.asarray(m.vertices, dtype=np.float32)),
+            o3d.core.Tensor(np.asarray(m.faces, dtype=np.uint32)),
+        )
+    return scene
+
+
+def _cast(scene, origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(t_hit (N,), world normal (N, 3)) of rays ``origin + t dirs``; t = inf on a miss."""
+    import open3d as o3d
+
+    rays = np.concatenate([np.broadcast_to(origin, dirs.shape), dirs], 1).astype(np.float32)
+    out = scene.cast_rays(o3d.core.Tensor(rays))
+    return out["t_hit"].numpy().astype(np.float64), out["primitive_normals"].numpy()
+
+
+def _occluder(
+    kind: str,
+    rng: np.random.Generator,
+    eye: np.ndarray,
+    aim: np.ndarray,
+    obj_center: np.ndarray,
+    obj_radius: float,
+    obj_height: float,
+) -> trimesh.Trimesh:
+    """A box or cylinder standing on the table between the camera and the object (world frame).
+
+    It stands on the line of sight from ``eye`` to ``aim`` (a visible object point), 0.5-8 cm in
+    front of the object's horizontal bounding circle, 0.3-1.5x the object's height.
+    """
+    size = rng.uniform(0.03, 0.10)
+    h = obj_height * rng.uniform(0.3, 1.5) + 0.01
+    if kind == "box":
+        m = trimesh.creation.box(extents=[size, rng.uniform(0.03, 0.12), h])
+        tf = np.eye(4)
+        tf[:3, :3] = _rot_z(rng.uniform(0, np.pi))
+        m.apply_transform(tf)
+    else:
+        m = trimesh.creation.cylinder(radius=size / 2, height=h, sections=24)
+    # walk along the horizontal projection of the sight line from aim toward the camera
+    d = (eye - aim)[:2]
+    d /= np.linalg.norm(d)
+    want = obj_radius + rng.uniform(0.005, 0.08) + size / 2
+    rel = aim[:2] - obj_center[:2]
+    # smallest s >= 0 with |rel + s d| = want (the point leaves the circle of radius want)
+    b, c = float(rel @ d), float(rel @ rel) - want**2
+    s = -b + np.sqrt(max(b * b - c, 0.0))
+    pos = aim[:2] + max(s, 0.0) * d
+    m.apply_translation([pos[0], pos[1], h / 2])
+    return m
+
+
+def simulate_view(
+    shape: Shape, poses: RestingPoses, cfg: DataConfig, cube: Cube, rng: np.random.Generator
+) -> View:
+    """One posed, observed, occluded and sampled view of ``shape`` (see the module docstring)."""
+    t0 = time.perf_counter()
+    mesh = shape.mesh
+    # ---- pose
+    r = rng.random()
+    if r < cfg.random_rotation_fraction:
+        rot, pose_kind, cluster = _random_rotation(rng), 1, -1
+    elif r < cfg.random_rotation_fraction + cfg.upright_fraction:
+        rot, pose_kind, cluster = np.eye(3), 2, -1
+    else:
+        i = int(rng.integers(len(poses.rotations)))
+        rot, pose_kind, cluster = poses.rotations[i], 0, int(poses.cluster[i])
+    rot = _rot_z(rng.uniform(0, 2 * np.pi)) @ rot
+    verts_w = np.asarray(mesh.vertices) @ rot.T
+    world_from_object = np.eye(4)
+    world_from_object[:3, :3] = rot
+    world_from_object[2, 3] = -verts_w[:, 2].min()
+    verts_w = verts_w + world_from_object[:3, 3]
+    lo, hi = verts_w.min(0), verts_w.max(0)
+    center = (lo + hi) / 2
+    radius = float(np.linalg.norm((hi - lo)[:2]) / 2)
+    placed = trimesh.Trimesh(verts_w, mesh.faces, process=False)
+    obj_scene = _o3d_scene([placed])
+    k_z = cfg.depth_sigma_07 / 0.7**2
+
+    for _attempt in range(6):
+        # ---- camera
+        dist = rng.uniform(*cfg.distance_range)
+        el = np.radians(rng.uniform(*cfg.elevation_range_deg))
+        az = rng.uniform(0, 2 * np.pi)
+        target = center + np.append(rng.uniform(-1, 1, 2) * cfg.target_jitter, 0.0)
+        eye = target + dist * np.array(
+            [np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]
+        )
+        w_c = _look_at(eye, target)
+        # ROI: projected bounding box of the vertices
+        pc = _transform(np.linalg.inv(w_c), verts_w)
+        uu = cfg.fx * pc[:, 0] / pc[:, 2] + cfg.cx
+        vv = cfg.fy * pc[:, 1] / pc[:, 2] + cfg.cy
+        u0, u1 = int(max(np.floor(uu.min()) - 2, 0)), int(min(np.ceil(uu.max()) + 2, cfg.width))
+        v0, v1 = int(max(np.floor(vv.min()) - 2, 0)), int(min(np.ceil(vv.max()) + 2, cfg.height))
+        if u1 <= u0 or v1 <= v0:
+            continue
+        gu, gv = np.meshgrid(np.arange(u0, u1), np.arange(v0, v1))
+        dirs_c = np.stack(
+            [
+                (gu + 0.5 - cfg.cx) / cfg.fx,
+                (gv + 0.5 - cfg.cy) / cfg.fy,
+                np.ones_like(gu, dtype=float),
+            ],
+            -1,
+        ).reshape(-1, 3)
+        dirs_w = dirs_c @ w_c[:3, :3].T
+        t_hit, nrm = _cast(obj_scene, eye, dirs_w)  # t = z-depth since dirs_c z = 1
+        hit = np.isfinite(t_hit)
+        n_obj = int(hit.sum())
+        if n_obj < cfg.min_visible_pixels:
+            continue
+        idx = np.flatnonzero(hit)
+        keep = np.ones(n_obj, dtype=bool)
+        # ---- occlusion
+        occ_kind = 0
+        if rng.random() < cfg.occlusion_prob:
+            target_removed = rng.uniform(0.0, cfg.max_removed)
+            kind = (
+                int(rng.choice(3, p=np.asarray(cfg.occluder_weights) / sum(cfg.occluder_weights)))
+                + 1
+            )
+            if OCCLUSION_KINDS[kind] == "cut":
+                theta = rng.uniform(0, 2 * np.pi)
+                proj = gu.reshape(-1)[idx] * np.cos(theta) + gv.reshape(-1)[idx] * np.sin(theta)
+                n_cut = int(np.rint(target_removed * n_obj))
+                if n_cut > 0:
+                    keep[np.argsort(proj)[n_obj - n_cut :]] = False
+                occ_kind = kind
+            else:
+                best, best_err = None, np.inf
+                hit_w = eye + dirs_w[idx] * t_hit[idx, None]
+                for _ in range(cfg.occluder_tries):
+                    aim = hit_w[int(rng.integers(n_obj))]
+                    occ = _occluder(OCCLUSION_KINDS[kind], rng, eye, aim, center, radius, hi[2])
+                    t_occ, _ = _cast(_o3d_scene([occ]), eye, dirs_w[idx])
+                    k = ~(t_occ < t_hit[idx])
+                    removed = 1 - k.mean()
+                    err = abs(removed - target_removed)
+                    if removed <= cfg.max_removed + 0.05 and err < best_err:
+                        best, best_err = k, err
+                if best is not None:
+                    keep, occ_kind = best, kind
+        visible_fraction = float(keep.mean())
+        # ---- sensor model
+        mask = np.zeros(gu.size, dtype=bool)
+        mask[idx[keep]] = True
+        m2 = mask.reshape(gu.shape)
+        pad = np.pad(m2, 1, constant_values=False)
+        edge = m2 & ~(pad[:-2, 1:-1] & pad[2:, 1:-1] & pad[1:-1, :-2] & pad[1:-1, 2:])
+        cos_inc = np.abs(np.einsum("nd,nd->n", nrm, dirs_w) / np.linalg.norm(dirs_w, axis=1))
+        drop = np.zeros(gu.size, dtype=bool)
+        drop |= edge.reshape(-1) & (rng.random(gu.size) < cfg.edge_dropout)
+        drop |= (cos_inc < cfg.grazing_cos) & (rng.random(gu.size) < cfg.grazing_dropout)
+        drop |= rng.random(gu.size) < cfg.random_dropout
+        final = mask & ~drop
+        if final.sum() < cfg.min_visible_pixels:
+            continue
+        z = t_hit[final]
+        sigma = k_z * z**2 / np.maximum(cos_inc[final], 0.3)
+        z_noisy = z + rng.normal(size=z.shape) * sigma
+        pts_w = eye + dirs_w[final] * z_noisy[:, None]
+        break
+    else:
+        raise RuntimeError(f"{shape.name}: no usable view after 6 camera draws")
+
+    # ---- canonical frame and samples
+    w_can = canonical_from_observation(pts_w, eye)
+    can_w = np.linalg.inv(w_can)
+    partial = _transform(can_w, pts_w)
+    n_p = len(partial)
+    sel = rng.choice(n_p, size=cfg.partial_points, replace=n_p < cfg.partial_points)
+    can_obj = can_w @ world_from_object
+    mesh_c = trimesh.Trimesh(
+        _transform(can_obj, np.asarray(mesh.vertices)), mesh.faces, process=False
+    )
+    surf, surf_n = sample_surface(mesh_c, cfg.surface_points, rng)
+    n_near = [int(np.rint(f * cfg.sdf_samples)) for f in cfg.near_fractions]
+    n_uni = cfg.sdf_samples - sum(n_near)
+    near_src, _ = sample_surface(mesh_c, sum(n_near), rng)
+    sig = np.concatenate([np.full(n, s) for n, s in zip(n_near, cfg.near_sigmas, strict=True)])
+    near = near_src + rng.normal(size=near_src.shape) * sig[:, None]
+    uni = cube.lo + rng.random((n_uni, 3)) * (2 * cube.half)
+    q = np.concatenate([near, uni]).astype(np.float32)
+    import open3d as o3d
+
+    sdf = (
+        _o3d_scene([mesh_c])
+        .compute_signed_distance(o3d.core.Tensor(q), nsamples=cfg.sign_rays)
+        .numpy()
+    )
+    outside = float(np.mean(np.any((surf < cube.lo) | (surf > cube.hi), axis=1)))
+    return View(
+        partial_points=partial[sel].astype(np.float32),
+        partial_count=n_p,
+        sdf_points=q,
+        sdf_values=sdf.astype(np.float32),
+        surface_points=surf.astype(np.float32),
+        surface_normals=surf_n.astype(np.float32),
+        world_from_canonical=w_can,
+        world_from_object=world_from_object,
+        world_from_camera=w_c,
+        visible_fraction=visible_fraction,
+        occlusion_kind=occ_kind,
+        pose_kind=pose_kind,
+        pose_cluster=cluster,
+        outside_cube_fraction=outside,
+        seconds=time.perf_counter() - t0,
+    )
+
+
+# --------------------------------------------------------------------------- one shape
+
+
+def build_shape(
+    shape: Shape, views: int, cfg: DataConfig, cube: Cube, rng: np.random.Generator
+) -> tuple[dict[str, np.ndarray], dict]:
+    """All views of one shape as the ``.npz`` arrays (see README.md) plus a summary dict."""
+    t0 = time.perf_counter()
+    poses = resting_poses(shape.mesh, cfg.drops, rng, cfg.cluster_angle_deg)
+    t_pose = time.perf_counter() - t0
+    vs = [simulate_view(shape, poses, cfg, cube, rng) for _ in range(views)]
+    arrays = {
+        "partial_points": np.stack([v.partial_points for v in vs]),
+        "partial_count": np.array([v.partial_count for v in vs], dtype=np.int32),
+        "sdf_points": np.stack([v.sdf_points for v in vs]),
+        "sdf_values": np.stack([v.sdf_values for v in vs]),
+        "surface_points": np.stack([v.surface_points for v in vs]),
+        "surface_normals": np.stack([v.surface_normals for v in vs]),
+        "world_from_canonical": np.stack([v.world_from_canonical for v in vs]),
+        "world_from_object": np.stack([v.world_from_object for v in vs]),
+        "world_from_camera": np.stack([v.world_from_camera for v in vs]),
+        "visible_fraction": np.array([v.visible_fraction for v in vs], dtype=np.float32),
+        "occlusion_kind": np.array([v.occlusion_kind for v in vs], dtype=np.int8),
+        "pose_kind": np.array([v.pose_kind for v in vs], dtype=np.int8),
+        "pose_cluster": np.array([v.pose_cluster for v in vs], dtype=np.int16),
+        "resting_up": poses.cluster_up.astype(np.float32),
+        "resting_count": poses.cluster_count.astype(np.int32),
+        "intrinsics": cfg.intrinsics.astype(np.float32),
+        "cube": np.array([*cube.center, cube.half], dtype=np.float32),
+        "mesh_vertices": np.asarray(shape.mesh.vertices, dtype=np.float32),
+        "mesh_faces": np.asarray(shape.mesh.faces, dtype=np.int32),
+    }
+    summary = {
+        "name": shape.name,
+        "source": shape.source,
+        "resting_clusters": len(poses.cluster_count),
+        "pose_seconds": round(t_pose, 4),
+        "view_seconds": [round(v.seconds, 4) for v in vs],
+        "visible_fraction": [round(v.visible_fraction, 4) for v in vs],
+        "outside_cube_fraction": max(v.outside_cube_fraction for v in vs),
+    }
+    return arrays, summary
+
+
+def _shape_job(args: tuple) -> tuple[int, dict]:
+    """Worker: build and write shape ``index`` (deterministic from (seed, index))."""
+    index, category, objects_dir, split, views, cfg_d, cube_half, seed, out = args
+    cfg = DataConfig.from_dict(cfg_d)
+    cube = Cube.for_category(category, cube_half)
+    src = shape_source(category, objects_dir, split)
+    shape = src(index, np.random.default_rng([seed, index, 0]))
+    arrays, summary = build_shape(shape, views, cfg, cube, np.random.default_rng([seed, index, 1]))
+    fname = f"{index:05d}.npz"
+    np.savez_compressed(Path(out) / fname, **arrays)
+    summary["file"] = fname
+    return index, summary
+
+
+def _git_commit() -> str:
+    try:
+        return subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=Path(__file__).parent,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def build_dataset(
+    category: str,
+    num_shapes: int,
+    views_per_shape: int,
+    out: str | Path,
+    objects_dir: str | None = None,
+    split: str = "train",
+    seed: int = 0,
+    cfg: DataConfig | None = None,
+    cube_half: float | None = None,
+    workers: int = 1,
+    progress: Callable[[int, int, dict], None] | None = None,
+) -> dict:
+    """Write ``num_shapes`` shape files and ``manifest.json`` to ``out``; returns the manifest."""
+    cfg = cfg or DataConfig()
+    cube = Cube.for_category(category, cube_half)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [
+        (i, category, objects_dir, split, views_per_shape, cfg.to_dict(), cube.half, seed, str(out))
+        for i in range(num_shapes)
+    ]
+    t0 = time.perf_counter()
+    summaries: dict[int, dict] = {}
+
+    def run() -> Iterator[tuple[int, dict]]:
+        if workers <= 1:
+            yield from map(_shape_job, jobs)
+        else:
+            import multiprocessing as mp
+
+            with mp.get_context("spawn").Pool(workers) as pool:
+                yield from pool.imap_unordered(_shape_job, jobs)
+
+    for done, (i, s) in enumerate(run(), 1):
+        summaries[i] = s
+        if progress:
+            progress(done, num_shapes, s)
+    wall = time.perf_counter() - t0
+    shapes = [summaries[i] for i in range(num_shapes)]
+    view_s = [t for s in shapes for t in s["view_seconds"]]
+    vis = [v for s in shapes for v in s["visible_fraction"]]
+    manifest = {
+        "format_version": FORMAT_VERSION,
+        "category": category,
+        "count": num_shapes,
+        "views_per_shape": views_per_shape,
+        "split": split,
+        "objects_dir": objects_dir,
+        "seed": seed,
+        "seeds": {
+            "shape_rng": "default_rng([seed, index, 0])",
+            "view_rng": "default_rng([seed, index, 1])",
+        },
+        "cube": {"half": cube.half, "center": list(cube.center)},
+        "settings": cfg.to_dict(),
+        "commit": _git_commit(),
+        "timing": {
+            "wall_seconds": round(wall, 2),
+            "workers": workers,
+            "view_seconds_mean": round(float(np.mean(view_s)), 4),
+            "view_seconds_p50": round(float(np.median(view_s)), 4),
+            "pose_seconds_mean": round(float(np.mean([s["pose_seconds"] for s in shapes])), 4),
+        },
+        "stats": {
+            "visible_fraction_mean": round(float(np.mean(vis)), 4),
+            "outside_cube_fraction_max": max(s["outside_cube_fraction"] for s in shapes),
+        },
+        "shapes": shapes,
+    }
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    return manifest
+
+
+# --------------------------------------------------------------------------- loading
+
+ARRAY_KEYS_PER_VIEW = (
+    "partial_points",
+    "partial_count",
+    "sdf_points",
+    "sdf_values",
+    "surface_points",
+    "surface_normals",
+    "world_from_canonical",
+    "visible_fraction",
+    "occlusion_kind",
+    "pose_kind",
+)
+
+
+@dataclass
+class ViewSet:
+    """All views of a dataset folder stacked in memory (per-view arrays as in README.md).
+
+    ``shape_index``: (V,) int index of the shape each view came from.
+    """
+
+    arrays: dict[str, np.ndarray]
+    shape_index: np.ndarray
+    manifest: dict
+
+    def __len__(self) -> int:
+        return len(self.shape_index)
+
+    def subset(self, views: np.ndarray) -> ViewSet:
+        """The views at the given indices."""
+        return ViewSet(
+            {k: v[views] for k, v in self.arrays.items()}, self.shape_index[views], self.manifest
+        )
+
+
+def load_views(folder: str | Path, keys: tuple[str, ...] = ARRAY_KEYS_PER_VIEW) -> ViewSet:
+    """Read every shape file listed in ``folder/manifest.json`` (missing files are skipped)."""
+    folder = Path(folder)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in keys}
+    sidx = []
+    for i, s in enumerate(manifest["shapes"]):
+        f = folder / s["file"]
+        if not f.exists():
+            log.warning("missing %s", f)
+            continue
+        with np.load(f) as z:
+            for k in keys:
+                parts[k].append(z[k])
+            sidx.append(np.full(len(z["partial_count"]), i))
+    return ViewSet({k: np.concatenate(v) for k, v in parts.items()}, np.concatenate(sidx), manifest)
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring)."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--category", required=True)
+    ap.add_argument("--num-shapes", type=int, required=True)
+    ap.add_argument("--views-per-shape", type=int, default=8)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--objects", default=None, help="objects folder (default: procedural)")
+    ap.add_argument("--split", default="train", choices=["train", "test"])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--cube-half", type=float, default=None, help="override the category's cube")
+    ap.add_argument("--sdf-samples", type=int, default=None)
+    ap.add_argument("--drops", type=int, default=None)
+    ap.add_argument("--workers", type=int, default=1)
+    a = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", stream=sys.stdout)
+    cfg = DataConfig()
+    if a.sdf_samples:
+        cfg.sdf_samples = a.sdf_samples
+    if a.drops:
+        cfg.drops = a.drops
+    t0 = time.perf_counter()
+
+    def progress(done: int, total: int, s: dict) -> None:
+        el = time.perf_counter() - t0
+        log.info(
+            "[%d/%d] %s clusters=%d pose=%.2fs view=%.3fs vis=%s  elapsed %.0fs eta %.0fs",
+            done,
+            total,
+            s["name"],
+            s["resting_clusters"],
+            s["pose_seconds"],
+            float(np.mean(s["view_seconds"])),
+            s["visible_fraction"],
+            el,
+            el / done * (total - done),
+        )
+
+    m = build_dataset(
+        a.category,
+        a.num_shapes,
+        a.views_per_shape,
+        a.out,
+        a.objects,
+        a.split,
+        a.seed,
+        cfg,
+        a.cube_half,
+        a.workers,
+        progress,
+    )
+    log.info("done: %s", json.dumps({**m["timing"], **m["stats"]}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,617 @@
+"""Staged training of one category's completion model, on a time budget, resumable.
+
+Stages (see ``model.py``): ``sdf`` (triplane encoder + SDF decoder on complete clouds), ``vae``
+(latent bottleneck, decoder fine-tuned at 0.1x LR), ``diffusion`` (latent denoiser conditioned on
+partial clouds). ``--stage all`` splits ``--minutes`` by ``--fractions``; a single stage gets all
+of it (and, if that stage was already finished, trains it further from the current weights).
+
+Files next to ``--out`` (e.g. ``checkpoints/complete/bottle.pt``):
+``bottle.pt`` (the checkpoint), ``bottle.state.pt`` (optimizer + progress, for resuming),
+``bottle.loss.csv`` (one row per logged step / evaluation), ``bottle.loss.png``,
+``bottle.summary.json``. Re-running the same command resumes where it stopped (``--fresh`` to
+start over).
+
+CLI::
+
+    python -m services.complete.train --category bottle --data data/complete/bottle \
+        --out checkpoints/complete/bottle.pt --minutes 110 [--stage all|sdf|vae|diffusion] \
+        [--threads 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from services.complete.data import ViewSet, load_views
+from services.complete.model import (
+    CompletionModel,
+    ModelConfig,
+    chamfer_mm,
+    extract_surface,
+    kl_divergence,
+    load_checkpoint,
+    parameter_counts,
+    save_checkpoint,
+    sdf_grid,
+)
+
+log = logging.getLogger(__name__)
+
+STAGES = ("sdf", "vae", "diffusion")
+CSV_FIELDS = ("stage", "step", "elapsed_s", "kind", "loss", "sdf_l1_mm", "kl", "lr")
+
+
+@dataclass
+class TrainConfig:
+    """Training settings (lengths metres, times seconds unless named minutes)."""
+
+    category: str
+    data: str
+    out: str
+    minutes: float = 110.0
+    stage: str = "all"
+    fractions: tuple[float, float, float] = (0.55, 0.15, 0.30)
+    threads: int = 2
+    batch: int = 16
+    input_points: int = 512
+    queries: int = 2048
+    lr: float = 1e-3
+    warmup_steps: int = 50
+    input_noise: float = 0.0005
+    sdf_input: str = "complete"  # stage-1 encoder input: "complete" (Diffusion-SDF) | "partial"
+    val_fraction: float = 0.1
+    eval_every_s: float = 60.0
+    save_every_s: float = 120.0
+    log_every: int = 10
+    max_steps: int = 0  # per stage; 0 = until the time budget ends (tests use a few dozen)
+    seed: int = 0
+    fresh: bool = False
+    chamfer_views: int = 8
+    model: dict = field(default_factory=dict)  # ModelConfig overrides
+
+
+# --------------------------------------------------------------------------- batches
+
+
+class Batcher:
+    """Random batches of views as tensors (metres, canonical frame)."""
+
+    def __init__(self, views: ViewSet, cfg: TrainConfig, seed: int):
+        self.v = views.arrays
+        self.n = len(views)
+        self.cfg = cfg
+        self.rng = np.random.default_rng(seed)
+
+    def _pick(self, arr: np.ndarray, idx: np.ndarray, k: int) -> np.ndarray:
+        cols = self.rng.integers(0, arr.shape[1], size=(len(idx), k))
+        return np.take_along_axis(arr[idx], cols[..., None] if arr.ndim == 3 else cols, 1)
+
+    def batch(self, idx: np.ndarray | None = None) -> dict[str, torch.Tensor]:
+        """Dict of complete (B, N, 3), partial (B, N, 3), query (B, M, 3), sdf (B, M)."""
+        c = self.cfg
+        if idx is None:
+            idx = self.rng.integers(0, self.n, size=c.batch)
+        cols = self.rng.integers(0, self.v["sdf_points"].shape[1], size=(len(idx), c.queries))
+        q = np.take_along_axis(self.v["sdf_points"][idx], cols[..., None], 1)
+        s = np.take_along_axis(self.v["sdf_values"][idx], cols, 1)
+        comp = self._pick(self.v["surface_points"], idx, c.input_points)
+        comp = comp + self.rng.normal(size=comp.shape) * c.input_noise
+        part = self._pick(self.v["partial_points"], idx, c.input_points)
+        t = torch.from_numpy
+        return {
+            "complete": t(comp.astype(np.float32)),
+            "partial": t(part.astype(np.float32)),
+            "query": t(q),
+            "sdf": t(s),
+        }
+
+
+def sdf_l1(pred: torch.Tensor, gt: torch.Tensor, clamp: float) -> torch.Tensor:
+    """Mean L1 between SDFs clamped to [-clamp, clamp] (metres)."""
+    return (pred.clamp(-clamp, clamp) - gt.clamp(-clamp, clamp)).abs().mean()
+
+
+# --------------------------------------------------------------------------- stage steps
+
+
+class Stage:
+    """One stage's parameters, loss and evaluation."""
+
+    def __init__(self, name: str, model: CompletionModel, cfg: TrainConfig):
+        self.name, self.m, self.cfg = name, model, cfg
+        self.latents: tuple[torch.Tensor, torch.Tensor] | None = None
+
+    def param_groups(self) -> list[dict]:
+        m, lr = self.m, self.cfg.lr
+        if self.name == "sdf":
+            return [{"params": [*m.encoder.parameters(), *m.decoder.parameters()], "lr": lr}]
+        if self.name == "vae":
+            return [
+                {"params": list(m.vae.parameters()), "lr": lr},
+                {"params": list(m.decoder.parameters()), "lr": lr * 0.1},
+            ]
+        return [{"params": list(m.diffusion.parameters()), "lr": lr}]
+
+    def input_of(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
+        return b["partial"] if self.cfg.sdf_input == "partial" else b["complete"]
+
+    def loss(
+        self, b: dict[str, torch.Tensor], idx: np.ndarray | None = None
+    ) -> tuple[torch.Tensor, dict[str, float]]:
+        """(loss, logged extras) on one batch; ``idx`` are its view indices (diffusion)."""
+        m, clamp = self.m, self.m.cfg.sdf_clamp
+        if self.name == "sdf":
+            planes, g = m.encode(self.input_of(b))
+            l1 = sdf_l1(m.sdf(planes, g, b["query"]), b["sdf"], clamp)
+            return l1, {"sdf_l1_mm": 1000 * l1.item()}
+        if self.name == "vae":
+            with torch.no_grad():
+                planes, g = m.encode(self.input_of(b))
+            mu, logvar = m.vae.encode(planes, g)
+            z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()
+            p2, g2 = m.vae.decode(z)
+            l1 = sdf_l1(m.sdf(p2, g2, b["query"]), b["sdf"], clamp)
+            kl = kl_divergence(mu, logvar)
+            return l1 + m.cfg.kl_weight * kl, {"sdf_l1_mm": 1000 * l1.item(), "kl": kl.item()}
+        assert self.latents is not None and idx is not None
+        mu, logvar = self.latents
+        z0 = mu[idx] + torch.randn_like(mu[idx]) * (0.5 * logvar[idx]).exp()
+        part = b["partial"][:, : m.cfg.cond_points]
+        return m.diffusion.loss(z0, m.normalise(part)), {}
+
+    @torch.no_grad()
+    def prepare(self, views: ViewSet) -> None:
+        """Diffusion: encode every training view's complete cloud to its latent (mu, logvar)
+        and set the latent standardisation buffers."""
+        if self.name != "diffusion":
+            return
+        m = self.m
+        pts = torch.from_numpy(views.arrays["surface_points"])
+        mus, lvs = [], []
+        for i in range(0, len(pts), 32):
+            planes, g = m.encode(pts[i : i + 32])
+            mu, lv = m.vae.encode(planes, g)
+            mus.append(mu)
+            lvs.append(lv)
+        mu, lv = torch.cat(mus), torch.cat(lvs)
+        self.latents = (mu, lv)
+        m.diffusion.latent_mean.copy_(mu.mean(0))
+        std = (mu - mu.mean(0)).std() if len(mu) > 1 else torch.ones(())
+        m.diffusion.latent_std.fill_(max(float(std), 1e-4))
+        log.info(
+            "diffusion: %d latents, mean |mu| %.3f, std %.4f",
+            len(mu),
+            float(mu.abs().mean()),
+            float(std),
+        )
+
+    @torch.no_grad()
+    def evaluate(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
+        """Validation numbers on a fixed batch: ``sdf_l1_mm`` of this stage's path."""
+        m, clamp = self.m, self.m.cfg.sdf_clamp
+        if self.name == "sdf":
+            planes, g = m.encode(self.input_of(b))
+        elif self.name == "vae":
+            planes, g = m.vae.decode(m.vae.encode(*m.encode(self.input_of(b)))[0])
+        else:
+            part = b["partial"][:, : m.cfg.cond_points]
+            p_all, g_all, _ = m.complete(
+                part, hypotheses=4, generator=torch.Generator().manual_seed(0)
+            )
+            planes, g = p_all[:, 0], g_all[:, 0]
+        l1 = sdf_l1(m.sdf(planes, g, b["query"]), b["sdf"], clamp)
+        return {"loss": l1.item(), "sdf_l1_mm": 1000 * l1.item()}
+
+
+# --------------------------------------------------------------------------- chamfer
+
+
+@torch.no_grad()
+def chamfer_eval(
+    model: CompletionModel, views: ViewSet, path: str, n: int, seed: int = 0
+) -> dict[str, float]:
+    """Mean Chamfer (mm, 2,048 points each, canonical metres) over up to ``n`` views.
+
+    ``path``: "autoencode" (encoder on the complete cloud, stage 1), "direct" (encoder on the
+    partial cloud: a stage 1 trained with ``sdf_input="partial"``), "vae", "complete"
+    (diffusion from the partial cloud, best of 4 hypotheses) or "partial" (the partial cloud
+    itself, the do-nothing baseline). Decoding: 33^3 grid refined 2x near the surface.
+    """
+    rng = np.random.default_rng(seed)
+    a = views.arrays
+    sel = rng.choice(len(views), size=min(n, len(views)), replace=False)
+    cds, fails, secs = [], 0, []
+    for i in sel:
+        gt = a["surface_points"][i]
+        part = a["partial_points"][i]
+        if path == "partial":
+            cds.append(chamfer_mm(part, gt))
+            continue
+        t0 = time.perf_counter()
+        comp = torch.from_numpy(gt)[None]
+        if path == "autoencode":
+            planes, g = model.encode(comp)
+        elif path == "direct":
+            planes, g = model.encode(torch.from_numpy(part[:512])[None])
+        elif path == "vae":
+            planes, g = model.vae.decode(model.vae.encode(*model.encode(comp))[0])
+        else:
+            p_all, g_all, _ = model.complete(
+                torch.from_numpy(part[: model.cfg.cond_points])[None], hypotheses=4
+            )
+            planes, g = p_all[:, 0], g_all[:, 0]
+        grid, origin, spacing = sdf_grid(model, planes, g, 33, refine=2)
+        verts, faces = extract_surface(grid, origin, spacing)
+        secs.append(time.perf_counter() - t0)
+        if len(faces) == 0:
+            fails += 1
+            continue
+        import trimesh
+
+        from services.complete.data import sample_surface
+
+        pts, _ = sample_surface(trimesh.Trimesh(verts, faces, process=False), len(gt), rng)
+        cds.append(chamfer_mm(pts, gt))
+    return {
+        "chamfer_mm": float(np.mean(cds)) if cds else float("nan"),
+        "chamfer_median_mm": float(np.median(cds)) if cds else float("nan"),
+        "failures": fails,
+        "views": len(sel),
+        "seconds_per_view": float(np.mean(secs)) if secs else 0.0,
+    }
+
+
+# --------------------------------------------------------------------------- the loop
+
+
+class Trainer:
+    """Runs the stages with time budgets, logging, checkpoints and resume."""
+
+    def __init__(self, cfg: TrainConfig):
+        self.cfg = cfg
+        self.out = Path(cfg.out)
+        stem = self.out.with_suffix("")
+        self.state_path = Path(f"{stem}.state.pt")
+        self.csv_path = Path(f"{stem}.loss.csv")
+        self.png_path = Path(f"{stem}.loss.png")
+        self.summary_path = Path(f"{stem}.summary.json")
+        views = load_views(cfg.data)
+        self.manifest = views.manifest
+        shapes = np.unique(views.shape_index)
+        n_val = math.ceil(cfg.val_fraction * len(shapes)) if len(shapes) >= 3 else 0
+        val_shapes = shapes[len(shapes) - n_val :] if n_val else shapes[:0]
+        is_val = np.isin(views.shape_index, val_shapes)
+        self.train_views = views.subset(np.flatnonzero(~is_val))
+        self.val_views = views.subset(np.flatnonzero(is_val)) if n_val else self.train_views
+        log.info(
+            "data %s: %d train views, %d val views (%d val shapes)",
+            cfg.data,
+            len(self.train_views),
+            int(is_val.sum()),
+            n_val,
+        )
+        cube = self.manifest["cube"]
+        if self.out.exists() and not cfg.fresh:
+            self.model, meta = load_checkpoint(self.out)
+            self.meta = meta
+            log.info("resuming from %s (stages done: %s)", self.out, meta.get("stages_done"))
+        else:
+            mcfg = ModelConfig(
+                category=cfg.category,
+                cube_half=float(cube["half"]),
+                cube_center=tuple(cube["center"]),
+            )
+            mcfg = ModelConfig.from_dict({**mcfg.to_dict(), **cfg.model})
+            self.model = CompletionModel(mcfg)
+            self.meta = {"stages_done": [], "steps": {}, "seconds": {}}
+        self.state = (
+            torch.load(self.state_path, weights_only=True)
+            if self.state_path.exists() and not cfg.fresh
+            else {}
+        )
+        if cfg.fresh or not self.csv_path.exists():
+            self.csv_path.parent.mkdir(parents=True, exist_ok=True)
+            with self.csv_path.open("w", newline="") as f:
+                csv.writer(f).writerow(CSV_FIELDS)
+        torch.manual_seed(cfg.seed)
+
+    def _row(self, **kw) -> None:
+        with self.csv_path.open("a", newline="") as f:
+            csv.writer(f).writerow([kw.get(k, "") for k in CSV_FIELDS])
+
+    def _save(self, stage: str, progress: dict, opt: torch.optim.Optimizer | None) -> None:
+        self.meta.update(
+            {
+                "category": self.cfg.category,
+                "data": str(self.cfg.data),
+                "data_commit": self.manifest.get("commit"),
+                "data_count": self.manifest.get("count"),
+                "parameters": parameter_counts(self.model),
+                "train_config": {
+                    k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.cfg).items()
+                },
+            }
+        )
+        size = save_checkpoint(self.out, self.model, self.meta)
+        state = {
+            "progress": progress,
+            "stage": stage,
+            "optim": opt.state_dict() if opt is not None else {},
+        }
+        tmp = self.state_path.with_suffix(".tmp")
+        torch.save(state, tmp)
+        tmp.replace(self.state_path)
+        log.info("saved %s (%.1f MB)", self.out, size / 1e6)
+
+    def stages_to_run(self) -> list[tuple[str, float]]:
+        """(stage, budget seconds) in order, honouring resume."""
+        c = self.cfg
+        done = set(self.meta.get("stages_done", []))
+        prog = self.state.get("progress", {})
+        if c.stage == "all":
+            out = []
+            for s, f in zip(STAGES, c.fractions, strict=True):
+                if s in done:
+                    continue
+                budget = prog.get(s, {}).get("budget_s", c.minutes * 60 * f)
+                out.append((s, float(budget)))
+            return out
+        if c.stage in done:  # explicitly asked again: train further, a new schedule
+            self.meta["stages_done"] = [s for s in self.meta["stages_done"] if s != c.stage]
+            self.state.get("progress", {}).pop(c.stage, None)
+            return [(c.stage, c.minutes * 60)]
+        return [(c.stage, float(prog.get(c.stage, {}).get("budget_s", c.minutes * 60)))]
+
+    def run(self) -> dict:
+        """Train the requested stages; returns the summary (also written as JSON)."""
+        c = self.cfg
+        torch.set_num_threads(c.threads)
+        summary = (
+            json.loads(self.summary_path.read_text())
+            if (self.summary_path.exists() and not c.fresh)
+            else {}
+        )
+        for name, budget in self.stages_to_run():
+            summary[name] = self.run_stage(name, budget)
+            self.plot()
+            self.summary_path.write_text(json.dumps(summary, indent=1))
+        summary["parameters"] = parameter_counts(self.model)
+        summary["checkpoint_mb"] = round(self.out.stat().st_size / 1e6, 2)
+        self.summary_path.write_text(json.dumps(summary, indent=1))
+        return summary
+
+    def run_stage(self, name: str, budget: float) -> dict:
+        c, m = self.cfg, self.model
+        stage = Stage(name, m, c)
+        prog_all = self.state.get("progress", {})
+        prog = prog_all.get(name, {"budget_s": budget, "elapsed_s": 0.0, "step": 0})
+        prog_all[name] = prog
+        opt = torch.optim.AdamW(stage.param_groups(), weight_decay=0.0)
+        if self.state.get("stage") == name and self.state.get("optim"):
+            opt.load_state_dict(self.state["optim"])
+            log.info(
+                "%s: resumed at step %d, %.0f/%.0f s",
+                name,
+                prog["step"],
+                prog["elapsed_s"],
+                prog["budget_s"],
+            )
+        base_lrs = [g["lr"] for g in stage.param_groups()]
+        m.train()
+        stage.prepare(self.train_views)
+        tb = Batcher(self.train_views, c, c.seed + 1000 * STAGES.index(name) + prog["step"])
+        vb = Batcher(self.val_views, c, 12345)
+        val_batch = vb.batch(np.arange(min(len(self.val_views), 32)))
+        t_eval = t_save = time.perf_counter()
+        run_loss: list[float] = []
+        if prog["step"] == 0:
+            self._eval(stage, val_batch, prog, 0.0)
+        t_start = time.perf_counter() - prog["elapsed_s"]
+        log.info(
+            "stage %s: budget %.0f s, %d parameters being trained",
+            name,
+            prog["budget_s"],
+            sum(p.numel() for g in opt.param_groups for p in g["params"]),
+        )
+        while True:
+            elapsed = time.perf_counter() - t_start
+            if elapsed >= prog["budget_s"] or (c.max_steps and prog["step"] >= c.max_steps):
+                break
+            frac = min(elapsed / max(prog["budget_s"], 1e-9), 1.0)
+            warm = min(1.0, (prog["step"] + 1) / c.warmup_steps)
+            scale = warm * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * frac)))
+            for g, lr0 in zip(opt.param_groups, base_lrs, strict=True):
+                g["lr"] = lr0 * scale
+            idx = tb.rng.integers(0, tb.n, size=c.batch)
+            b = tb.batch(idx)
+            loss, extra = stage.loss(b, idx)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(m.parameters(), 1.0)
+            opt.step()
+            prog["step"] += 1
+            run_loss.append(loss.item())
+            if prog["step"] % c.log_every == 0:
+                self._row(
+                    stage=name,
+                    step=prog["step"],
+                    elapsed_s=round(elapsed, 2),
+                    kind="train",
+                    loss=float(np.mean(run_loss)),
+                    sdf_l1_mm=extra.get("sdf_l1_mm", ""),
+                    kl=extra.get("kl", ""),
+                    lr=opt.param_groups[0]["lr"],
+                )
+                log.info(
+                    "%s step %d  %.0f/%.0f s  loss %.5f %s",
+                    name,
+                    prog["step"],
+                    elapsed,
+                    prog["budget_s"],
+                    np.mean(run_loss),
+                    " ".join(f"{k} {v:.3f}" for k, v in extra.items()),
+                )
+                run_loss = []
+            now = time.perf_counter()
+            if now - t_eval >= c.eval_every_s:
+                self._eval(stage, val_batch, prog, elapsed)
+                t_eval = time.perf_counter()
+                t_start += t_eval - now  # evaluation time does not eat the budget
+            if now - t_save >= c.save_every_s:
+                prog["elapsed_s"] = time.perf_counter() - t_start
+                self._save(name, prog_all, opt)
+                t_save = time.perf_counter()
+        prog["elapsed_s"] = time.perf_counter() - t_start
+        final = self._eval(stage, val_batch, prog, prog["elapsed_s"])
+        first_val = self._first_val(name)
+        self.meta.setdefault("stages_done", []).append(name)
+        self.meta.setdefault("steps", {})[name] = prog["step"]
+        self.meta.setdefault("seconds", {})[name] = round(prog["elapsed_s"], 1)
+        self.meta.setdefault("val_sdf_l1_mm", {})[name] = final["sdf_l1_mm"]
+        result = {
+            "steps": prog["step"],
+            "seconds": round(prog["elapsed_s"], 1),
+            "val_sdf_l1_mm": final["sdf_l1_mm"],
+            "val_sdf_l1_mm_first": first_val,
+            "seconds_per_step": round(prog["elapsed_s"] / max(prog["step"], 1), 4),
+        }
+        if c.chamfer_views:
+            m.eval()
+            path = {"sdf": "autoencode", "vae": "vae", "diffusion": "complete"}[name]
+            if name == "sdf" and c.sdf_input == "partial":
+                path = "direct"
+            result["chamfer"] = chamfer_eval(m, self.val_views, path, c.chamfer_views)
+            result["chamfer_partial_baseline"] = chamfer_eval(
+                m, self.val_views, "partial", c.chamfer_views
+            )
+            self.meta.setdefault("chamfer_mm", {})[name] = result.get("chamfer", {}).get(
+                "chamfer_mm"
+            )
+            log.info("%s chamfer: %s", name, json.dumps(result.get("chamfer")))
+        self._save(name, prog_all, None)
+        m.train()
+        return result
+
+    def _eval(self, stage: Stage, val_batch: dict, prog: dict, elapsed: float) -> dict:
+        self.model.eval()
+        r = stage.evaluate(val_batch)
+        self.model.train()
+        self._row(
+            stage=stage.name,
+            step=prog["step"],
+            elapsed_s=round(elapsed, 2),
+            kind="val",
+            loss=r["loss"],
+            sdf_l1_mm=r["sdf_l1_mm"],
+        )
+        log.info("%s val sdf L1 %.3f mm", stage.name, r["sdf_l1_mm"])
+        return r
+
+    def _first_val(self, name: str) -> float | None:
+        with self.csv_path.open() as f:
+            for row in csv.DictReader(f):
+                if row["stage"] == name and row["kind"] == "val":
+                    return float(row["sdf_l1_mm"])
+        return None
+
+    def plot(self) -> None:
+        """Loss curves per stage (train loss and val SDF L1) to the PNG next to the checkpoint."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        with self.csv_path.open() as f:
+            rows = list(csv.DictReader(f))
+        fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+        for ax, s in zip(axes, STAGES, strict=True):
+            for kind, style in (("train", "-"), ("val", "o-")):
+                r = [x for x in rows if x["stage"] == s and x["kind"] == kind]
+                if not r:
+                    continue
+                t = [float(x["elapsed_s"]) / 60 for x in r]
+                key = "loss" if (kind == "train" and s == "diffusion") else "sdf_l1_mm"
+                y = [float(x[key]) if x[key] else float(x["loss"]) * 1000 for x in r]
+                what = "x0 MSE" if key == "loss" else "SDF L1 mm"
+                ax.plot(t, y, style, ms=3, label=f"{kind} {what}")
+            ax.set_title(f"{self.cfg.category}: {s}")
+            ax.set_xlabel("minutes")
+            ax.set_yscale("log")
+            ax.grid(alpha=0.3)
+            if ax.lines:
+                ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(self.png_path, dpi=90)
+        plt.close(fig)
+
+
+def tune_malloc() -> None:
+    """Keep freed tensor memory in the heap (glibc mallopt): CPU training here is dominated by
+    page faults of fresh 10-30 MB activations otherwise (elementwise ops ran ~2x slower)."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return
+    libc.mallopt(-3, 32 * 1024 * 1024)  # M_MMAP_THRESHOLD: the glibc maximum
+    libc.mallopt(-1, 1 << 30)  # M_TRIM_THRESHOLD
+    libc.mallopt(-2, 256 << 20)  # M_TOP_PAD
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see the module docstring)."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--category", required=True)
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--minutes", type=float, default=110.0)
+    ap.add_argument("--stage", default="all", choices=["all", *STAGES])
+    ap.add_argument("--fractions", default="0.55,0.15,0.30", help="sdf,vae,diffusion shares")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--sdf-input", default="complete", choices=["complete", "partial"])
+    ap.add_argument("--eval-every", type=float, default=60.0, help="seconds")
+    ap.add_argument("--chamfer-views", type=int, default=8)
+    ap.add_argument("--model", default="{}", help="JSON ModelConfig overrides (new runs)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint/state")
+    a = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", stream=sys.stdout)
+    tune_malloc()
+    cfg = TrainConfig(
+        category=a.category,
+        data=a.data,
+        out=a.out,
+        minutes=a.minutes,
+        stage=a.stage,
+        fractions=tuple(float(x) for x in a.fractions.split(",")),
+        threads=a.threads,
+        batch=a.batch,
+        lr=a.lr,
+        sdf_input=a.sdf_input,
+        eval_every_s=a.eval_every,
+        chamfer_views=a.chamfer_views,
+        model=json.loads(a.model),
+        seed=a.seed,
+        fresh=a.fresh,
+    )
+    summary = Trainer(cfg).run()
+    log.info("summary: %s", json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

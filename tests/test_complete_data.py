@@ -1,0 +1,160 @@
+"""Shape-completion data pipeline and model plumbing: arrays, SDF signs, poses, tiny training."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from services.complete import data as D
+from services.complete.model import (
+    CompletionModel,
+    ModelConfig,
+    load_checkpoint,
+    save_checkpoint,
+    sdf_grid,
+)
+from services.complete.train import TrainConfig, Trainer
+
+VIEWS, SDF, PARTIAL, SURF = 2, 2048, 512, 2048
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("complete") / "box"
+    cfg = D.DataConfig(sdf_samples=SDF, partial_points=PARTIAL, drops=12)
+    manifest = D.build_dataset("box", 2, VIEWS, out, cfg=cfg, seed=7)
+    return out, manifest
+
+
+def _canonical_mesh(z, v: int) -> trimesh.Trimesh:
+    can_obj = np.linalg.inv(z["world_from_canonical"][v]) @ z["world_from_object"][v]
+    verts = z["mesh_vertices"] @ can_obj[:3, :3].T + can_obj[:3, 3]
+    return trimesh.Trimesh(verts, z["mesh_faces"], process=False)
+
+
+def test_arrays_as_documented(dataset):
+    out, manifest = dataset
+    assert manifest["count"] == 2 and manifest["category"] == "box"
+    assert json.loads((out / "manifest.json").read_text())["cube"]["half"] == D.CUBE_HALF["box"]
+    with np.load(out / manifest["shapes"][0]["file"]) as z:
+        expect = {
+            "partial_points": ((VIEWS, PARTIAL, 3), np.float32),
+            "partial_count": ((VIEWS,), np.int32),
+            "sdf_points": ((VIEWS, SDF, 3), np.float32),
+            "sdf_values": ((VIEWS, SDF), np.float32),
+            "surface_points": ((VIEWS, SURF, 3), np.float32),
+            "surface_normals": ((VIEWS, SURF, 3), np.float32),
+            "world_from_canonical": ((VIEWS, 4, 4), np.float64),
+            "world_from_object": ((VIEWS, 4, 4), np.float64),
+            "world_from_camera": ((VIEWS, 4, 4), np.float64),
+            "visible_fraction": ((VIEWS,), np.float32),
+            "occlusion_kind": ((VIEWS,), np.int8),
+            "pose_kind": ((VIEWS,), np.int8),
+            "pose_cluster": ((VIEWS,), np.int16),
+            "intrinsics": ((3, 3), np.float32),
+            "cube": ((4,), np.float32),
+        }
+        for k, (shape, dtype) in expect.items():
+            assert z[k].shape == shape, k
+            assert z[k].dtype == dtype, k
+        assert z["resting_up"].shape[1] == 3 and z["mesh_faces"].shape[1] == 3
+        assert np.all((z["visible_fraction"] > 0) & (z["visible_fraction"] <= 1))
+        np.testing.assert_allclose(np.linalg.norm(z["surface_normals"], axis=-1), 1, atol=1e-4)
+        # canonical frame: camera on -x, y = 0; table at z = 0 (no surface below it)
+        for v in range(VIEWS):
+            cam = np.linalg.inv(z["world_from_canonical"][v]) @ z["world_from_camera"][v]
+            assert cam[0, 3] < -0.2 and abs(cam[1, 3]) < 1e-9
+            assert z["surface_points"][v][:, 2].min() > -1e-4
+            assert abs(z["partial_points"][v][:, :2].mean(0)).max() < 0.02
+
+
+def test_sdf_signs_and_partial_on_surface(dataset):
+    out, manifest = dataset
+    with np.load(out / manifest["shapes"][1]["file"]) as z:
+        for v in range(VIEWS):
+            mesh = _canonical_mesh(z, v)
+            q, s = z["sdf_points"][v], z["sdf_values"][v]
+            sel = np.flatnonzero(np.abs(s) > 0.002)[:300]
+            inside = mesh.contains(q[sel])
+            assert np.mean(inside == (s[sel] < 0)) > 0.99
+            assert (s < 0).mean() > 0.05  # near-surface sampling puts points inside
+            dist = np.abs(trimesh.proximity.signed_distance(mesh, z["partial_points"][v][:300]))
+            assert np.median(dist) < 0.002 and np.quantile(dist, 0.95) < 0.008
+
+
+def test_box_rests_face_down():
+    box = trimesh.creation.box(extents=[0.05, 0.08, 0.12])
+    poses = D.resting_poses(box, 16, np.random.default_rng(3))
+    for r in poses.rotations:
+        up = r[2, :]  # world up in the object frame
+        assert np.max(np.abs(up)) > np.cos(np.radians(3)), up
+    assert len(poses.cluster_up) <= 6
+
+
+def _tiny_model_cfg() -> dict:
+    return {
+        "point_hidden": 32,
+        "plane_res": 16,
+        "plane_channels": 16,
+        "unet_channels": 8,
+        "global_dim": 32,
+        "decoder_hidden": 64,
+        "latent_dim": 64,
+        "vae_channels": 16,
+        "latent_tokens": 8,
+        "diff_width": 32,
+        "diff_depth": 1,
+        "cond_dim": 32,
+        "cond_tokens": 16,
+    }
+
+
+def test_tiny_training_lowers_sdf_loss(dataset, tmp_path):
+    out, _ = dataset
+    cfg = TrainConfig(
+        category="box",
+        data=str(out),
+        out=str(tmp_path / "box.pt"),
+        minutes=5,
+        stage="sdf",
+        threads=1,
+        batch=4,
+        input_points=256,
+        queries=512,
+        lr=3e-3,
+        warmup_steps=5,
+        max_steps=40,
+        eval_every_s=1e9,
+        chamfer_views=0,
+        model=_tiny_model_cfg(),
+    )
+    summary = Trainer(cfg).run()
+    s = summary["sdf"]
+    assert s["steps"] == 40
+    assert s["val_sdf_l1_mm"] < 0.8 * s["val_sdf_l1_mm_first"], s
+    assert (tmp_path / "box.loss.csv").exists() and (tmp_path / "box.loss.png").exists()
+    ck = torch.load(tmp_path / "box.pt", weights_only=True)
+    assert ck["metadata"]["stages_done"] == ["sdf"]
+
+
+def test_checkpoint_round_trip(tmp_path):
+    torch.manual_seed(0)
+    model = CompletionModel(ModelConfig(category="mug", cube_half=0.1)).eval()
+    size = save_checkpoint(tmp_path / "m.pt", model, {"note": "test", "steps": [1, 2]})
+    assert size < 20e6
+    ck = torch.load(tmp_path / "m.pt", weights_only=True)
+    assert ck["config"]["category"] == "mug" and ck["metadata"]["steps"] == [1, 2]
+    loaded, _ = load_checkpoint(tmp_path / "m.pt")
+    pts = torch.rand(1, 256, 3) * 0.05
+    with torch.no_grad():
+        a = model.sdf(*model.encode(pts), pts)
+        b = loaded.sdf(*loaded.encode(pts), pts)
+        torch.testing.assert_close(a, b)
+        grid, _, spacing = sdf_grid(loaded, *loaded.encode(pts), resolution=9)
+    assert grid.shape == (9, 9, 9) and spacing == pytest.approx(0.2 / 8)
+    planes, _, score = loaded.complete(pts, hypotheses=3, steps=3)
+    assert planes.shape[:2] == (1, 3) and torch.all(score[:, :-1] <= score[:, 1:])
