@@ -52,6 +52,7 @@ def machine_info() -> dict[str, Any]:
         "memory_gib": mem_gb,
         "python": platform.python_version(),
         "platform": platform.platform(),
+        "load_avg_1m_5m_15m": [round(x, 2) for x in os.getloadavg()],
     }
 
 
