@@ -35,8 +35,13 @@ BASE_SEED = 1_000_000  # the procedural test split: never used in training
 def run_trial(stub, category: str, seed: int, clutter: str) -> dict:
     t0 = time.perf_counter()
     reset = stub.Reset(
-        pb.ResetRequest(seed=seed, layout="random", clutter=CLUTTER[clutter],
-                        target_category=category, depth_noise=True),
+        pb.ResetRequest(
+            seed=seed,
+            layout="random",
+            clutter=CLUTTER[clutter],
+            target_category=category,
+            depth_noise=True,
+        ),
         timeout=120,
     )
     t_reset = time.perf_counter() - t0
@@ -49,30 +54,45 @@ def run_trial(stub, category: str, seed: int, clutter: str) -> dict:
     tm = meshes[target]
     others = [trimesh.Trimesh(m.vertices, m.faces) for k, m in meshes.items() if k != target]
     t2 = time.perf_counter()
-    grasps = oracle_grasps(trimesh.Trimesh(tm.vertices, tm.faces), 0.0, others,
-                           rng=np.random.default_rng(seed), max_grasps=5)
+    grasps = oracle_grasps(
+        trimesh.Trimesh(tm.vertices, tm.faces),
+        0.0,
+        others,
+        rng=np.random.default_rng(seed),
+        max_grasps=5,
+    )
     t_oracle = time.perf_counter() - t2
-    row = {"category": category, "seed": seed, "reset_s": t_reset, "capture_ms": t_capture * 1e3,
-           "oracle_s": t_oracle, "target_label": next(o.label for o in reset.scene.objects
-                                                       if o.id == target),
-           "visible_fraction": next(o.visible_fraction for o in reset.scene.objects
-                                    if o.id == target)}
+    row = {
+        "category": category,
+        "seed": seed,
+        "reset_s": t_reset,
+        "capture_ms": t_capture * 1e3,
+        "oracle_s": t_oracle,
+        "target_label": next(o.label for o in reset.scene.objects if o.id == target),
+        "visible_fraction": next(o.visible_fraction for o in reset.scene.objects if o.id == target),
+    }
     if not grasps:
         row.update(success=False, outcome="no_grasp", attempts=0, plan_ms=[], trial_s=0.0)
         return row
     t3 = time.perf_counter()
     resp = stub.Execute(
-        pb.ExecuteRequest(candidates=[convert.to_grasp(Grasp(p, w, s)) for p, w, s in grasps],
-                          target_id=target),
+        pb.ExecuteRequest(
+            candidates=[convert.to_grasp(Grasp(p, w, s)) for p, w, s in grasps], target_id=target
+        ),
         timeout=300,
     )
     t_exec = time.perf_counter() - t3
     tried = [a for a in resp.attempts if a.outcome != pb.OUTCOME_SKIPPED]
     final = tried[-1]
     row.update(
-        success=resp.success, outcome=OUTCOME[final.outcome], detail=final.detail,
-        attempts=len(tried), plan_ms=[a.plan_s * 1e3 for a in tried], execute_s=t_exec,
-        sim_s=final.sim_s, motion_wall_s=max(final.execute_s - final.plan_s, 1e-9),
+        success=resp.success,
+        outcome=OUTCOME[final.outcome],
+        detail=final.detail,
+        attempts=len(tried),
+        plan_ms=[a.plan_s * 1e3 for a in tried],
+        execute_s=t_exec,
+        sim_s=final.sim_s,
+        motion_wall_s=max(final.execute_s - final.plan_s, 1e-9),
         trial_s=time.perf_counter() - t0,
     )
     return row
@@ -101,22 +121,32 @@ def main(argv: list[str] | None = None) -> int:
                 seed = args.seed + 1000 * ci + k
                 row = run_trial(stub, category, seed, args.clutter)
                 rows.append(row)
-                print(f"[{len(rows)}/{total}] {category} seed {seed}: {row['outcome']} "
-                      f"({row.get('attempts', 0)} tried, {row['trial_s']:.1f} s)", flush=True)
+                print(
+                    f"[{len(rows)}/{total}] {category} seed {seed}: {row['outcome']} "
+                    f"({row.get('attempts', 0)} tried, {row['trial_s']:.1f} s)",
+                    flush=True,
+                )
         physics = dict(stub.GetGroundTruth(pb.GroundTruthRequest()).scene.physics)
     finally:
         channel.close()
         handle.stop(0)
 
     ok = [r for r in rows if r["success"]]
-    per_cat = {c: float(np.mean([r["success"] for r in rows if r["category"] == c]))
-               for c in CATEGORIES}
+    per_cat = {
+        c: float(np.mean([r["success"] for r in rows if r["category"] == c])) for c in CATEGORIES
+    }
     executed = [r for r in rows if r.get("sim_s")]
     steps_per_s = [r["sim_s"] / dt / r["motion_wall_s"] for r in executed]
     data = {
-        "settings": {"trials_per_category": args.trials_per_category, "clutter": args.clutter,
-                     "objects": args.objects or "procedural (test split)", "base_seed": args.seed,
-                     "depth_noise": True, "oracle_max_grasps": 5, "transport": "gRPC loopback"},
+        "settings": {
+            "trials_per_category": args.trials_per_category,
+            "clutter": args.clutter,
+            "objects": args.objects or "procedural (test split)",
+            "base_seed": args.seed,
+            "depth_noise": True,
+            "oracle_max_grasps": 5,
+            "transport": "gRPC loopback",
+        },
         "oracle_success_rate": len(ok) / len(rows),
         "oracle_trials": len(rows),
         "oracle_success_per_category": per_cat,
@@ -135,28 +165,35 @@ def main(argv: list[str] | None = None) -> int:
         "trials": rows,
     }
     table = md_table(
-        [{"category": c, "success": per_cat[c],
-          "trials": sum(r["category"] == c for r in rows)} for c in CATEGORIES],
+        [
+            {"category": c, "success": per_cat[c], "trials": sum(r["category"] == c for r in rows)}
+            for c in CATEGORIES
+        ],
         ["category", "success", "trials"],
     )
+    timing_rows = [
+        {"timing": name, **{k: data[key][k] for k in ("p50", "p90", "p99")}}
+        for name, key in [
+            ("reset (s)", "reset_s"),
+            ("capture (ms)", "capture_ms"),
+            ("plan per attempt (ms)", "plan_ms"),
+            ("oracle grasps (s)", "oracle_s"),
+            ("whole trial (s)", "trial_wall_s"),
+        ]
+    ]
+    timing_table = md_table(timing_rows, ["timing", "p50", "p90", "p99"])
     md = f"""Oracle grasps (true shape and pose) executed by the simulated Panda through the gRPC
 server, {args.trials_per_category} trials per category, {args.clutter} clutter, depth noise on.
 
-**oracle success rate {data['oracle_success_rate']:.3f}** over {len(rows)} trials; outcomes
-{data['outcomes']}; {data['mean_candidates_tried']:.2f} candidates tried per trial on average.
+**oracle success rate {data["oracle_success_rate"]:.3f}** over {len(rows)} trials; outcomes
+{data["outcomes"]}; {data["mean_candidates_tried"]:.2f} candidates tried per trial on average.
 
 {table}
 
-| timing | p50 | p90 | p99 |
-|---|---|---|---|
-| reset (s) | {data['reset_s']['p50']:.2f} | {data['reset_s']['p90']:.2f} | {data['reset_s']['p99']:.2f} |
-| capture (ms) | {data['capture_ms']['p50']:.0f} | {data['capture_ms']['p90']:.0f} | {data['capture_ms']['p99']:.0f} |
-| plan per attempt (ms) | {data['plan_ms']['p50']:.0f} | {data['plan_ms']['p90']:.0f} | {data['plan_ms']['p99']:.0f} |
-| oracle grasps (s) | {data['oracle_s']['p50']:.2f} | {data['oracle_s']['p90']:.2f} | {data['oracle_s']['p99']:.2f} |
-| whole trial (s) | {data['trial_wall_s']['p50']:.2f} | {data['trial_wall_s']['p90']:.2f} | {data['trial_wall_s']['p99']:.2f} |
+{timing_table}
 
-Simulated steps per second during execution (p50): {data['sim_steps_per_s_p50']:.0f}
-(dt = 1/240 s, {physics.get('solver_iterations', '?'):.0f} solver iterations).
+Simulated steps per second during execution (p50): {data["sim_steps_per_s_p50"]:.0f}
+(dt = 1/240 s, {physics.get("solver_iterations", "?"):.0f} solver iterations).
 
 Command: `python -m benchmarks executor --trials-per-category {args.trials_per_category} \
 --clutter {args.clutter}`
