@@ -1,0 +1,310 @@
+"""Segment benchmark: prompted-target IoU, grounding and category accuracy per clutter level, and
+latency per frame and per batch of 8, through a real segment server on a loopback port.
+
+    python -m benchmarks segment [--scenes N] [--objects DIR] [--seed S]
+    python -m benchmarks.segment --train-classifier 300   # refit services/segment/category_model.pt
+
+Scenes: executor scenes (``SceneBuilder``, depth noise on) cycling layout A (pringles can or
+wooden block as the primary target), B (hammer, bowl, apple or bottle) and random; objects from
+the procedural families' *test* split (``--objects DIR``: a mesh folder via ``open_catalog``). The
+prompt is the target's label, with its colour word for generic labels ("pringles can", "wooden
+block", "mallet", "navy blue water bottle", "green bowl"). Ground truth: the renderer's body ids.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+
+import numpy as np
+
+from benchmarks.common import RESULTS, md_table, percentiles, write_results
+
+LEVELS = ("easy", "normal", "hard")
+TARGETS = {
+    "issue": {
+        "iou": {"easy": 0.90, "normal": 0.85, "hard": 0.80},
+        "grounding": 0.95,
+        "category": 0.95,
+        "p50_ms": 150.0,
+    }
+}
+
+
+def prompt_for(obj) -> str:
+    """The prompt a person would type for a scene object (label, plus colour if generic)."""
+    if obj.label in ("pringles can", "wooden block", "mallet"):
+        return obj.label
+    return f"{obj.color_name} {obj.label}"
+
+
+def _spec(i: int, level: str, seed0: int):
+    from services.executor.scene import SceneSpec
+
+    layout = ("A", "B", "random")[i % 3]
+    target = {"A": (i // 3) % 2, "B": (i // 3) % 4, "random": None}[layout]
+    return SceneSpec(seed0 + 1000 * LEVELS.index(level) + i, layout, level, target=target)
+
+
+def _to_frame(f):
+    from scgrasp.types import Camera, CameraIntrinsics, RGBDFrame
+
+    k = f.intrinsics
+    cam = Camera(CameraIntrinsics(k.width, k.height, k.fx, k.fy, k.cx, k.cy), f.cam_to_world)
+    return RGBDFrame(f.rgb, f.depth.astype(np.float32), cam)
+
+
+def _overlay(rgb: np.ndarray, pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    from scipy import ndimage
+
+    img = rgb.astype(np.float32).copy()
+    img[pred] = 0.45 * img[pred] + 0.55 * np.array([40, 220, 60])
+    edge = gt & ~ndimage.binary_erosion(gt, iterations=2)
+    img[edge] = (255, 0, 255)
+    return img.astype(np.uint8)
+
+
+def run(n_scenes: int, objects: str | None, seed0: int, out_dir=RESULTS) -> dict:
+    import grpc
+
+    from scgrasp import convert
+    from scgrasp.api.v1 import segment_pb2 as pb
+    from scgrasp.api.v1 import segment_pb2_grpc
+    from scgrasp.objects import open_catalog
+    from scgrasp.server import ServerConfig
+    from scgrasp.server.runner import channel_options
+    from services.executor.camera import Camera
+    from services.executor.scene import SceneBuilder, SceneError, catalog_source, render_scene
+    from services.executor.world import World
+    from services.segment.server import SegmentConfig, start
+
+    world, cam = World(), Camera()
+    builder = SceneBuilder(world, cam, source=catalog_source(open_catalog(objects, "test")))
+    handle = start(SegmentConfig(server=ServerConfig(port=0)), block_until_ready=True)
+    ch = grpc.insecure_channel(handle.address, options=channel_options(256 * 1024 * 1024))
+    stub = segment_pb2_grpc.SegmentServiceStub(ch)
+    per_level, samples, rows = {}, {}, []
+    frame_ms: list[float] = []
+    batch_ms: list[float] = []
+    pending: list = []
+    skipped = 0
+    for level in LEVELS:
+        recs = []
+        samples[level] = []
+        for i in range(n_scenes):
+            try:
+                scene = builder.build(_spec(i, level, seed0))
+            except SceneError:
+                skipped += 1
+                continue
+            f = render_scene(cam, world, scene)
+            tgt = scene.target
+            prompt = prompt_for(tgt)
+            item = pb.SegmentItem(frame=convert.to_frame(_to_frame(f)), prompts=[prompt])
+            t = time.perf_counter()
+            res = stub.Segment(pb.SegmentRequest(items=[item], with_point_cloud=True), timeout=60)
+            frame_ms.append((time.perf_counter() - t) * 1e3)
+            pending.append(item)
+            if len(pending) == 8:
+                t = time.perf_counter()
+                stub.Segment(pb.SegmentRequest(items=pending, with_point_cloud=True), timeout=120)
+                batch_ms.append((time.perf_counter() - t) * 1e3)
+                pending = []
+            pr = res.results[0].prompts[0]
+            gt = f.seg == tgt.body
+            rec = {
+                "layout": scene.spec.layout,
+                "prompt": prompt,
+                "category": tgt.category,
+                "visible_fraction": tgt.visible_fraction,
+                "iou": 0.0,
+                "grounded": False,
+                "category_ok": False,
+                "server_ms": res.results[0].timings.seconds["total"] * 1e3,
+            }
+            pred = np.zeros_like(gt)
+            if pr.instances:
+                inst = pr.instances[0]
+                pred = convert.decode_mask(inst.mask)
+                rec["iou"] = float((pred & gt).sum() / max((pred | gt).sum(), 1))
+                ids, counts = np.unique(f.seg[pred], return_counts=True)
+                rec["grounded"] = bool(len(ids) and ids[np.argmax(counts)] == tgt.body)
+                rec["category_ok"] = inst.category == tgt.category
+            recs.append(rec)
+            if len(samples[level]) < 4 and i % 7 == 0:
+                samples[level].append((_overlay(f.rgb, pred, gt), f"{prompt} IoU {rec['iou']:.2f}"))
+        iou = [r["iou"] for r in recs]
+        per_level[level] = {
+            "scenes": len(recs),
+            "mean_iou": float(np.mean(iou)) if iou else float("nan"),
+            "median_iou": float(np.median(iou)) if iou else float("nan"),
+            "grounding_accuracy": float(np.mean([r["grounded"] for r in recs])) if recs else 0,
+            "category_accuracy": float(np.mean([r["category_ok"] for r in recs])) if recs else 0,
+            "mean_visible_fraction": float(np.mean([r["visible_fraction"] for r in recs])),
+            "by_category_iou": {
+                c: float(np.mean([r["iou"] for r in recs if r["category"] == c]))
+                for c in sorted({r["category"] for r in recs})
+            },
+            "failures": [r for r in recs if r["iou"] < 0.5][:10],
+        }
+        rows.append(
+            {
+                "level": level,
+                **{k: v for k, v in per_level[level].items() if not isinstance(v, (dict, list))},
+            }
+        )
+    handle.stop(0)
+    ch.close()
+    world.close()
+    lat = {
+        "frame_ms": percentiles(frame_ms),
+        "batch8_ms": percentiles(batch_ms),
+        "frames": len(frame_ms),
+        "batches": len(batch_ms),
+    }
+    data = {
+        "settings": {
+            "scenes_per_level": n_scenes,
+            "objects": objects or "procedural:test",
+            "seed": seed0,
+            "depth_noise": True,
+            "resolution": "640x480",
+        },
+        "levels": per_level,
+        "latency": lat,
+        "targets": TARGETS["issue"],
+        "skipped_scenes": skipped,
+    }
+    md = [
+        "Prompted-target segmentation per clutter level (IoU vs the renderer's ids).",
+        "",
+        md_table(
+            rows,
+            [
+                "level",
+                "scenes",
+                "mean_iou",
+                "median_iou",
+                "grounding_accuracy",
+                "category_accuracy",
+                "mean_visible_fraction",
+            ],
+        ),
+        "",
+        "Latency through gRPC on loopback, 640x480, with point clouds (ms):",
+        "",
+        md_table(
+            [{"what": "frame", **lat["frame_ms"]}, {"what": "batch of 8", **lat["batch8_ms"]}],
+            ["what", "p50", "p90", "p95", "p99"],
+        ),
+        "",
+        f"Issue targets: IoU >= {TARGETS['issue']['iou']}, grounding and category >= 0.95, "
+        "frame p50 <= 150 ms.",
+        "",
+        "![samples](segment.png)",
+    ]
+    write_results("segment", data, "\n".join(md), out_dir)
+    _save_png(samples, out_dir / "segment.png")
+    return data
+
+
+def _save_png(samples: dict, path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = max(1, max(len(v) for v in samples.values()))
+    fig, axes = plt.subplots(
+        len(samples), cols, figsize=(4 * cols, 3.2 * len(samples)), squeeze=False
+    )
+    for r, (level, items) in enumerate(samples.items()):
+        for c in range(cols):
+            ax = axes[r][c]
+            ax.axis("off")
+            if c < len(items):
+                ax.imshow(items[c][0])
+                ax.set_title(f"{level}: {items[c][1]}", fontsize=8)
+    fig.suptitle("green: predicted mask of the prompt; magenta: ground-truth outline")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def train_classifier(n_scenes: int, seed0: int = 500_000) -> dict:
+    """Render ``n_scenes`` executor scenes of *train*-split procedural objects, describe every
+    object's ground-truth mask and refit the category MLP (``category_model.pt``)."""
+    from scgrasp.objects import CATEGORIES, open_catalog
+    from services.executor.camera import Camera
+    from services.executor.scene import (
+        SceneBuilder,
+        SceneError,
+        SceneSpec,
+        catalog_source,
+        render_scene,
+    )
+    from services.executor.world import World
+    from services.segment.backends import _world_points, make_proposal
+    from services.segment.category_model import train
+    from services.segment.grounding import srgb_to_lab
+
+    world, cam = World(), Camera()
+    builder = SceneBuilder(world, cam, source=catalog_source(open_catalog(None, "train")))
+    feats, labels = [], []
+    for i in range(n_scenes):
+        layout = ("random", "A", "B", "random")[i % 4]
+        spec = SceneSpec(
+            seed0 + i, layout, LEVELS[(i // 4) % 3], target=(i % 2 if layout == "A" else None)
+        )
+        try:
+            scene = builder.build(spec)
+        except SceneError:
+            continue
+        raw = render_scene(cam, world, scene)
+        fr, seg = _to_frame(raw), raw.seg
+        pts, _ = _world_points(fr)
+        lab = srgb_to_lab(fr.rgb)
+        for o in scene.objects:
+            m = seg == o.body
+            if m.sum() < 60:
+                continue
+            p = make_proposal(fr, m, pts, lab)
+            if p is not None:
+                feats.append(p.features)
+                labels.append(CATEGORIES.index(o.category))
+    world.close()
+    return train(np.array(feats), np.array(labels), hidden=32, epochs=800, weight_decay=1e-3)
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.WARNING)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenes", type=int, default=100, help="scenes per clutter level")
+    ap.add_argument("--objects", help="mesh folder <category>/<name>.* instead of the families")
+    ap.add_argument("--seed", type=int, default=1_000_000, help="first scene seed")
+    ap.add_argument(
+        "--train-classifier",
+        type=int,
+        metavar="N",
+        help="refit the category model on N train-split scenes and exit",
+    )
+    args = ap.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    if args.train_classifier:
+        print(train_classifier(args.train_classifier))
+        return 0
+    data = run(args.scenes, args.objects, args.seed)
+    for level, v in data["levels"].items():
+        print(
+            f"{level:6s} IoU {v['mean_iou']:.3f} grounding {v['grounding_accuracy']:.3f} "
+            f"category {v['category_accuracy']:.3f} ({v['scenes']} scenes)"
+        )
+    print("frame ms", data["latency"]["frame_ms"], "batch8 ms", data["latency"]["batch8_ms"])
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

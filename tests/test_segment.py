@@ -1,0 +1,168 @@
+"""The segment service on a real server (port 0): the paper's prompts on layouts A and B pick the
+right objects, bad requests get INVALID_ARGUMENT naming the field, and the server keeps serving."""
+
+from __future__ import annotations
+
+import time
+
+import grpc
+import numpy as np
+import pytest
+from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+from scgrasp import convert
+from scgrasp.api.v1 import segment_pb2 as pb
+from scgrasp.api.v1 import segment_pb2_grpc
+from scgrasp.server import ServerConfig
+from scgrasp.server.runner import channel_options
+from scgrasp.types import Camera, CameraIntrinsics, RGBDFrame
+from services.segment.grounding import Grounder
+from services.segment.server import SegmentConfig, start
+
+MB = 64 * 1024 * 1024
+
+
+def _frame(scene_frame) -> RGBDFrame:
+    k = scene_frame.intrinsics
+    cam = Camera(
+        CameraIntrinsics(k.width, k.height, k.fx, k.fy, k.cx, k.cy), scene_frame.cam_to_world
+    )
+    return RGBDFrame(scene_frame.rgb, scene_frame.depth.astype(np.float32), cam)
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    """Layout A (pringles can, wooden block) and B (hammer, bowl, apple, bottle) frames with
+    ground truth, normal clutter, depth noise on."""
+    from services.executor.camera import Camera as ExecCamera
+    from services.executor.scene import SceneBuilder, SceneSpec, render_scene
+    from services.executor.world import World
+
+    world, cam = World(), ExecCamera()
+    builder = SceneBuilder(world, cam)
+    out = {}
+    for layout, seed in (("A", 11), ("B", 12)):
+        scene = builder.build(SceneSpec(seed, layout, "normal", target=None))
+        out[layout] = (scene, render_scene(cam, world, scene))
+    world.close()
+    return out
+
+
+@pytest.fixture(scope="module")
+def server():
+    handle = start(SegmentConfig(server=ServerConfig(port=0)))
+    with grpc.insecure_channel(handle.address) as ch:
+        health = health_pb2_grpc.HealthStub(ch)
+        req = health_pb2.HealthCheckRequest(
+            service=pb.DESCRIPTOR.services_by_name["SegmentService"].full_name
+        )
+        deadline = time.monotonic() + 30
+        while health.Check(req).status != health_pb2.HealthCheckResponse.SERVING:
+            assert time.monotonic() < deadline, "segment never became SERVING"
+            time.sleep(0.05)
+    yield handle
+    handle.stop(0)
+
+
+@pytest.fixture(scope="module")
+def stub(server):
+    ch = grpc.insecure_channel(server.address, options=channel_options(MB))
+    yield segment_pb2_grpc.SegmentServiceStub(ch)
+    ch.close()
+
+
+def _prompt(obj) -> str:
+    """The paper's style of prompt: the object's label, with its colour for plain labels."""
+    if obj.label in ("pringles can", "wooden block", "mallet"):
+        return obj.label
+    return f"{obj.color_name} {obj.label}"
+
+
+def test_paper_prompts_pick_the_targets(stub, scenes):
+    for layout, (scene, frame) in scenes.items():
+        targets = [o for o in scene.objects if o.is_target and o.visible_fraction > 0.2]
+        prompts = [_prompt(o) for o in targets]
+        req = pb.SegmentRequest(
+            items=[pb.SegmentItem(frame=convert.to_frame(_frame(frame)), prompts=prompts)],
+            with_point_cloud=True,
+        )
+        res = stub.Segment(req, timeout=30).results[0]
+        assert len(res.prompts) == len(prompts)
+        for obj, pr in zip(targets, res.prompts, strict=True):
+            assert pr.instances, f"{layout} {pr.prompt!r}: {pr.error.message}"
+            inst = pr.instances[0]
+            mask = convert.decode_mask(inst.mask)
+            gt = frame.seg == obj.body
+            iou = (mask & gt).sum() / (mask | gt).sum()
+            assert iou > 0.8, f"{layout} {pr.prompt!r}: IoU {iou:.3f}"
+            assert inst.category == obj.category, f"{pr.prompt!r}: {inst.category}"
+            assert 0 <= inst.score <= 1 and inst.matched_phrase
+            cloud = convert.from_cloud(inst.cloud, "cloud")
+            assert len(cloud.points) > 50 and cloud.frame == "world"
+            assert np.percentile(cloud.points[:, 2], 5) > -0.01  # on or above the table (z=0)
+        assert res.timings.seconds["total"] > 0
+
+
+def _item(frame: RGBDFrame, prompts=("red bowl",)) -> pb.SegmentItem:
+    return pb.SegmentItem(frame=convert.to_frame(frame), prompts=list(prompts))
+
+
+@pytest.mark.parametrize(
+    "case,field",
+    [
+        ("size", "items[0].frame.depth"),
+        ("no_prompts", "items[0].prompts"),
+        ("long_prompt", "items[0].prompts[0]"),
+        ("nan_depth", "items[0].frame.depth"),
+        ("zero_focal", "items[0].frame.camera.intrinsics.fx"),
+        ("no_items", "items"),
+    ],
+)
+def test_bad_inputs_are_invalid_argument(stub, scenes, case, field):
+    frame = _frame(scenes["A"][1])
+    item = _item(frame)
+    if case == "size":
+        item.frame.depth.CopyFrom(convert.to_tensor(frame.depth[:-10]))
+    elif case == "no_prompts":
+        del item.prompts[:]
+    elif case == "long_prompt":
+        item.prompts[0] = "x" * 10_000
+    elif case == "nan_depth":
+        item.frame.depth.CopyFrom(convert.to_tensor(np.full_like(frame.depth, np.nan)))
+    elif case == "zero_focal":
+        item.frame.camera.intrinsics.fx = 0.0
+    req = pb.SegmentRequest(items=[] if case == "no_items" else [item])
+    with pytest.raises(grpc.RpcError) as e:
+        stub.Segment(req, timeout=10)
+    assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+    assert field in e.value.details()
+    # still serving afterwards
+    ok = stub.Segment(pb.SegmentRequest(items=[_item(frame, ["pringles can"])]), timeout=30)
+    assert ok.results[0].prompts[0].instances
+
+
+def test_unknown_words_never_crash(stub, scenes):
+    frame = _frame(scenes["B"][1])
+    req = pb.SegmentRequest(
+        items=[_item(frame, ["xyzzy plugh", "purple elephant", "mallet"])], max_instances=3
+    )
+    res = stub.Segment(req, timeout=30).results[0]
+    nonsense = res.prompts[0]
+    assert not nonsense.instances and "NOT_FOUND" in nonsense.error.message
+    assert len(res.prompts[2].instances) >= 1
+
+
+def test_grounding_parses_synonyms_and_instance_words():
+    g = Grounder()
+    assert g.parse("pringles can").category == "can"
+    assert g.parse("Pringles").category == "can"
+    p = g.parse("navy blue bottle")
+    assert p.category == "bottle" and p.colors == ("navy blue",)
+    assert g.parse("wooden block").size is not None
+    assert g.parse("mallet").category == "hammer"
+    assert g.parse("soda can").category == "can"
+    assert g.parse("water bottle").category == "bottle"
+    assert g.parse("cereal box").category == "box"
+    assert g.parse("gray bowl").colors == ("grey",)
+    assert g.parse("red bwol").category == "bowl"  # typo
+    assert g.parse("zzz qqq").unknown == ("zzz", "qqq")
