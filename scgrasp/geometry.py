@@ -35,3 +35,21 @@ def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
     m = np.eye(4)
     m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x, y, z, eye
     return m
+
+
+def backproject(
+    depth: np.ndarray, intrinsics, camera_to_world: np.ndarray, mask: np.ndarray | None = None
+) -> np.ndarray:
+    """(N, 3) world points of the valid pixels of an (H, W) metric z-depth image.
+
+    Pixel centres are used: x = (u + 0.5 - cx) / fx * z (OpenCV camera frame); NaN or <= 0 depth
+    is missing; ``mask`` (H, W) bool restricts the pixels.
+    """
+    valid = np.isfinite(depth) & (depth > 0)
+    if mask is not None:
+        valid &= mask
+    v, u = np.nonzero(valid)
+    z = depth[v, u].astype(np.float64)
+    k = intrinsics
+    cam = np.stack([(u + 0.5 - k.cx) / k.fx * z, (v + 0.5 - k.cy) / k.fy * z, z], axis=1)
+    return transform_points(camera_to_world, cam)

@@ -15,12 +15,13 @@ import numpy as np
 import trimesh
 
 from scgrasp.errors import FailedPrecondition, InvalidArgument, NotFound, Unavailable
+from scgrasp.geometry import transform_points
 from scgrasp.objects import CATEGORIES, ObjectModel, open_catalog
 from scgrasp.types import Camera as CameraInfo
 from scgrasp.types import Grasp, Plane, RGBDFrame
 from services.executor.camera import Camera
 from services.executor.config import ExecutorConfig
-from services.executor.grasping import GraspParams, Outcome, execute_candidates
+from services.executor.grasping import GraspParams, Outcome, execute_grasp
 from services.executor.robot import Panda
 from services.executor.scene import ObjectRequest as SceneObjectRequest
 from services.executor.scene import Scene, SceneBuilder, SceneError, SceneSpec, catalog_source
@@ -427,6 +428,23 @@ class Executor:
             f"target_id: no object {object_id!r}; known: {[f'obj{o.id}' for o in st.scene.objects]}"
         )
 
+    def _object_at(self, pose: np.ndarray) -> int | None:
+        """Body of the live object nearest the TCP of a (4, 4) grasp pose (within 5 cm)."""
+        st = self._state
+        tcp = pose[:3, 3][None]
+        best, best_d = None, 0.05
+        for o in st.scene.objects:
+            if o.body in st.removed:
+                continue
+            local = transform_points(np.linalg.inv(self.world.object_pose(o.body)), tcp)
+            d = float(abs(trimesh.proximity.signed_distance(o.model.mesh, local)[0]))
+            if d < best_d:
+                best, best_d = o.body, d
+        return best
+
+    def _id_of(self, body: int) -> str:
+        return next(f"obj{o.id}" for o in self._state.scene.objects if o.body == body)
+
     def execute(
         self,
         candidates: list[Grasp],
@@ -434,71 +452,83 @@ class Executor:
         remove_on_success: bool = False,
         hold_s: float | None = None,
     ) -> ExecuteResult:
-        """Try candidates in order until one plans; execute it; report every attempt."""
+        """Try candidates in order until one plans; execute it; report every attempt.
+
+        The grasped object is ``target_id`` when given, else, per candidate, the object nearest
+        its TCP (a real arm does not know what it grasps either): only the fingers may touch it.
+        """
+        max_width = self.panda.gripper.max_width if self.panda else float("inf")
         for i, g in enumerate(candidates):
-            if g.width > self.panda.gripper.max_width + 1e-6 if self.panda else False:
+            if g.width > max_width + 1e-6:
                 raise InvalidArgument(
                     f"candidates[{i}].width",
-                    f"{g.width:.4f} m exceeds the gripper's {self.panda.gripper.max_width} m",
+                    f"{g.width:.4f} m exceeds the gripper's {max_width} m",
                 )
         with self._lock:
             st = self._require_scene()
-            target_id = target_id or f"obj{st.scene.target_id}"
-            target = self._body_of(target_id)
-            obstacles = [
-                o.body for o in st.scene.objects if o.body != target and o.body not in st.removed
-            ]
+            fixed = self._body_of(target_id) if target_id else None
             params = self.grasp_params
             if hold_s is not None:
                 params = GraspParams(**{**params.as_dict(), "hold_time": hold_s})
             rng = np.random.default_rng([st.scene_seed, 2000 + st.executions])
             st.executions += 1
-            results = execute_candidates(
-                self.world.client,
-                self.panda,
-                [(g.pose, g.width) for g in candidates],
-                target,
-                [self.world.table_id, *obstacles],
-                rng,
-                params,
-                step_fn=lambda: self.world.step(),
-            )
-            attempts = [
-                AttemptInfo(
-                    index=r.candidate_index,
-                    outcome=_OUTCOMES[r.outcome],
-                    detail=r.reason,
-                    plan_s=r.plan_time_s,
-                    execute_s=r.wall_time_s,
-                    sim_s=r.exec_time_s,
-                    lifted_m=r.lifted_height,
-                    final_width=r.finger_gap,
-                    held_object_id=target_id if r.outcome is Outcome.SUCCESS else None,
+            attempts: list[AttemptInfo] = []
+            executed = None
+            target = None
+            for i, g in enumerate(candidates):
+                target = fixed if fixed is not None else self._object_at(g.pose)
+                live = [o.body for o in st.scene.objects if o.body not in st.removed]
+                if target is None:
+                    attempts.append(
+                        AttemptInfo(
+                            i,
+                            "no_plan",
+                            "no object between the fingers at the grasp pose",
+                            0,
+                            0,
+                            0,
+                            0,
+                            0,
+                            None,
+                        )
+                    )
+                    continue
+                r = execute_grasp(
+                    self.world.client,
+                    self.panda,
+                    g.pose,
+                    g.width,
+                    target,
+                    [self.world.table_id, *(b for b in live if b != target)],
+                    rng,
+                    params,
+                    step_fn=lambda: self.world.step(),
                 )
-                for r in results
-            ]
-            executed = (
-                results[-1] if results and results[-1].outcome is not Outcome.NO_PLAN else None
-            )
-            success = executed is not None and executed.outcome is Outcome.SUCCESS
-            for j in range(len(results), len(candidates)):
+                ok = r.outcome is Outcome.SUCCESS
                 attempts.append(
                     AttemptInfo(
-                        j,
-                        "skipped",
-                        "an earlier candidate was executed" if executed else "not reached",
-                        0,
-                        0,
-                        0,
-                        0,
-                        0,
-                        None,
+                        index=i,
+                        outcome=_OUTCOMES[r.outcome],
+                        detail=r.reason,
+                        plan_s=r.plan_time_s,
+                        execute_s=r.wall_time_s,
+                        sim_s=r.exec_time_s,
+                        lifted_m=r.lifted_height,
+                        final_width=r.finger_gap,
+                        held_object_id=self._id_of(target) if ok else None,
                     )
                 )
-            self._after_attempt(target, success and remove_on_success)
-            return ExecuteResult(
-                attempts, success, executed.candidate_index if executed else -1, self._scene_info()
-            )
+                if r.outcome is not Outcome.NO_PLAN:
+                    executed = r
+                    break
+            success = executed is not None and executed.outcome is Outcome.SUCCESS
+            executed_index = len(attempts) - 1 if executed is not None else -1
+            reason = "an earlier candidate was executed" if executed else "not reached"
+            for j in range(len(attempts), len(candidates)):
+                attempts.append(AttemptInfo(j, "skipped", reason, 0, 0, 0, 0, 0, None))
+            if executed is not None:
+                self._after_attempt(target, success and remove_on_success)
+            return ExecuteResult(attempts, success, executed_index, self._scene_info())
 
     def _after_attempt(self, target: int, remove: bool) -> None:
         """Take the picked object away (clutter removal) or let go of it; send the arm home."""

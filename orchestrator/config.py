@@ -1,0 +1,63 @@
+"""Orchestrator configuration: downstream addresses (embedded, local processes, compose and
+Kubernetes differ only here), batching per stage, deadlines. Typed and validated at start-up."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from scgrasp.server import ServerConfig
+
+
+class StageBatching(BaseModel):
+    """One stage's dynamic batching (see orchestrator.batching)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    max_batch_size: int = Field(8, ge=1, le=256)
+    max_delay_ms: float = Field(5.0, ge=0.0, le=1000.0)
+    max_queue: int = Field(64, ge=1, le=10_000)
+    workers: int = Field(1, ge=1, le=32, description="batches of this stage in flight at once")
+
+
+def _default_batching() -> dict[str, StageBatching]:
+    return {
+        "segment": StageBatching(max_batch_size=8, max_delay_ms=5.0),
+        "complete": StageBatching(max_batch_size=8, max_delay_ms=5.0),
+        "grasp": StageBatching(max_batch_size=8, max_delay_ms=5.0),
+    }
+
+
+class OrchestratorConfig(BaseModel):
+    """Where the services are and how requests flow to them.
+
+    Addresses are gRPC targets: ``host:port`` for one process, ``dns:///name:port`` for a
+    Kubernetes headless Service (the channel balances round-robin across its pods).
+    ``complete`` maps a category to its completion service; the key ``"*"`` serves the rest.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    server: ServerConfig = Field(default_factory=ServerConfig)
+    executor: str | None = Field(None, description="executor address (Pick needs it)")
+    segment: str = Field(..., description="segment service address")
+    grasp: str = Field(..., description="grasp service address")
+    complete: dict[str, str] = Field(..., description="category -> completion address; '*'")
+    batching: dict[str, StageBatching] = Field(default_factory=_default_batching)
+    batching_enabled: bool = Field(True, description="off: every request is its own batch")
+    default_deadline_s: float = Field(30.0, gt=0, description="when a client sets none")
+    deadline_margin_s: float = Field(0.05, ge=0, description="kept back from downstream calls")
+    top_k: int = Field(5, ge=1, le=100)
+    cone_deg: float = Field(40.0, gt=0, le=180)
+    num_grasps: int = Field(64, ge=1, le=1000, description="grasps asked of the grasp service")
+    scene_points: int = Field(4096, ge=0, description="scene points sent for collision checks")
+
+    def complete_address(self, category: str) -> str | None:
+        return self.complete.get(category) or self.complete.get("*")
+
+    def stage(self, name: str) -> StageBatching:
+        s = self.batching.get(name, StageBatching())
+        if not self.batching_enabled:
+            return StageBatching(
+                max_batch_size=1, max_delay_ms=0.0, max_queue=s.max_queue, workers=s.workers
+            )
+        return s

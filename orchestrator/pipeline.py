@@ -1,0 +1,346 @@
+"""The paper's pipeline over the services: segment -> complete (per category) -> grasp -> rank
+(-> execute, for Pick). Each arrow goes through a Batcher, so concurrent requests share
+downstream calls; each downstream call carries the time its most patient item has left, minus a
+margin. The pipeline forwards API messages; numpy appears only where it computes (the scene
+cloud for collision checks, the ranking)."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import grpc
+import numpy as np
+from prometheus_client import CollectorRegistry
+
+from orchestrator.batching import Batcher, BatchSettings
+from orchestrator.clients import make_channel
+from orchestrator.config import OrchestratorConfig, StageBatching
+from orchestrator.metrics import PipelineMetrics
+from scgrasp import convert
+from scgrasp.api.v1 import (
+    complete_pb2,
+    complete_pb2_grpc,
+    executor_pb2,
+    executor_pb2_grpc,
+    grasp_pb2,
+    grasp_pb2_grpc,
+    orchestrator_pb2,
+    segment_pb2,
+    segment_pb2_grpc,
+    types_pb2,
+)
+from scgrasp.errors import (
+    DeadlineExceeded,
+    FailedPrecondition,
+    InvalidArgument,
+    NotFound,
+    ScgraspError,
+    Unavailable,
+)
+from scgrasp.geometry import backproject
+from scgrasp.objects import CATEGORIES
+from scgrasp.ranking import in_cone, rank_grasps
+from scgrasp.types import Plane, PointCloud
+
+log = logging.getLogger(__name__)
+
+
+class DownstreamError(ScgraspError):
+    """A downstream service answered with an error; its code passes through."""
+
+    def __init__(self, code: grpc.StatusCode, message: str):
+        super().__init__(message)
+        self.code = code
+
+
+def _downstream(service: str, address: str, e: grpc.RpcError) -> ScgraspError:
+    code = e.code()
+    text = f"{service} service at {address}: {code.name}: {e.details()}"
+    if code == grpc.StatusCode.UNAVAILABLE:
+        return Unavailable(text)
+    if code == grpc.StatusCode.DEADLINE_EXCEEDED:
+        return DeadlineExceeded(text)
+    return DownstreamError(code, text)
+
+
+def _item_error(service: str, err: types_pb2.ItemError) -> ScgraspError | None:
+    if err.code == 0:
+        return None
+    code = grpc.StatusCode.UNKNOWN
+    for c in grpc.StatusCode:
+        if c.value[0] == err.code:
+            code = c
+    return DownstreamError(code, f"{service}: {err.message}")
+
+
+@dataclass(frozen=True)
+class _Work:
+    """One queued item: the message for the downstream service and its absolute deadline."""
+
+    message: object
+    deadline: float
+
+
+def _settings(s: StageBatching) -> BatchSettings:
+    return BatchSettings(s.max_batch_size, s.max_delay_ms / 1000.0, s.max_queue, s.workers)
+
+
+class Pipeline:
+    """Plans and picks. Thread-safe: every gRPC handler thread calls plan()/pick()."""
+
+    def __init__(self, config: OrchestratorConfig, registry: CollectorRegistry | None = None):
+        self.config = config
+        self.metrics = PipelineMetrics(registry or CollectorRegistry())
+        self._channels: dict[str, grpc.Channel] = {}
+        self._lock = threading.Lock()
+        self._complete_queues: dict[str, Batcher] = {}
+        self.segment_queue = Batcher(
+            "segment",
+            self._segment_batch,
+            _settings(config.stage("segment")),
+            self.metrics.observer("segment", ""),
+        )
+        self.grasp_queue = Batcher(
+            "grasp",
+            self._grasp_batch,
+            _settings(config.stage("grasp")),
+            self.metrics.observer("grasp", ""),
+        )
+        self.table = Plane(np.array([0.0, 0.0, 1.0]), 0.0)
+
+    def close(self) -> None:
+        self.segment_queue.close()
+        self.grasp_queue.close()
+        for q in self._complete_queues.values():
+            q.close()
+        for ch in self._channels.values():
+            ch.close()
+
+    # ---------------------------------------------------------------- downstream
+
+    def _channel(self, address: str) -> grpc.Channel:
+        with self._lock:
+            if address not in self._channels:
+                self._channels[address] = make_channel(address)
+            return self._channels[address]
+
+    def _timeout(self, items: list[_Work]) -> float:
+        remaining = max(w.deadline for w in items) - time.monotonic()
+        timeout = remaining - self.config.deadline_margin_s
+        if timeout <= 0:
+            raise DeadlineExceeded("no time left for the downstream call")
+        return timeout
+
+    def _segment_batch(self, items: list[_Work]) -> list:
+        address = self.config.segment
+        stub = segment_pb2_grpc.SegmentServiceStub(self._channel(address))
+        req = segment_pb2.SegmentRequest(
+            items=[w.message for w in items], max_instances=1, with_point_cloud=True
+        )
+        try:
+            resp = stub.Segment(req, timeout=self._timeout(items))
+        except grpc.RpcError as e:
+            raise _downstream("segment", address, e) from e
+        out = []
+        for r in resp.results:
+            err = _item_error("segment", r.error)
+            if err is None and r.prompts:
+                err = _item_error("segment", r.prompts[0].error)
+                if err is None and not r.prompts[0].instances:
+                    err = NotFound(f"segment: nothing matches {r.prompts[0].prompt!r}")
+            out.append(err if err is not None else r.prompts[0].instances[0])
+        return out
+
+    def _complete_queue(self, category: str) -> Batcher:
+        with self._lock:
+            q = self._complete_queues.get(category)
+            if q is None:
+                address = self.config.complete_address(category)
+                if address is None:
+                    raise NotFound(
+                        f"category: no completion service for {category!r}; "
+                        f"configured: {sorted(self.config.complete)}"
+                    )
+
+                def run(items, category=category, address=address):
+                    return self._complete_batch(category, address, items)
+
+                q = Batcher(
+                    f"complete/{category}",
+                    run,
+                    _settings(self.config.stage("complete")),
+                    self.metrics.observer("complete", category),
+                )
+                self._complete_queues[category] = q
+            return q
+
+    def _complete_batch(self, category: str, address: str, items: list[_Work]) -> list:
+        stub = complete_pb2_grpc.CompleteServiceStub(self._channel(address))
+        req = complete_pb2.CompleteRequest(category=category, items=[w.message for w in items])
+        try:
+            resp = stub.Complete(req, timeout=self._timeout(items))
+        except grpc.RpcError as e:
+            raise _downstream(f"complete[{category}]", address, e) from e
+        return [_item_error("complete", r.error) or r for r in resp.results]
+
+    def _grasp_batch(self, items: list[_Work]) -> list:
+        address = self.config.grasp
+        stub = grasp_pb2_grpc.GraspServiceStub(self._channel(address))
+        req = grasp_pb2.GenerateRequest(items=[w.message for w in items])
+        try:
+            resp = stub.Generate(req, timeout=self._timeout(items))
+        except grpc.RpcError as e:
+            raise _downstream("grasp", address, e) from e
+        return [_item_error("grasp", r.error) or r for r in resp.results]
+
+    def executor(self) -> executor_pb2_grpc.ExecutorServiceStub:
+        if not self.config.executor:
+            raise FailedPrecondition("Pick needs an executor; none is configured")
+        return executor_pb2_grpc.ExecutorServiceStub(self._channel(self.config.executor))
+
+    # ---------------------------------------------------------------- plan
+
+    def _scene_cloud(self, frame: types_pb2.RGBDFrame, mask: np.ndarray) -> types_pb2.PointCloud:
+        """Everything above the table but the target, for the grasp service's collision checks."""
+        f = convert.from_frame(frame, "frame")
+        pts = backproject(f.depth, f.camera.intrinsics, f.camera.camera_to_world, ~mask)
+        pts = pts[pts @ self.table.normal > self.table.offset + 0.005]
+        n = self.config.scene_points
+        if len(pts) > n:
+            pts = pts[np.random.default_rng(0).choice(len(pts), n, replace=False)]
+        return convert.to_cloud(PointCloud(pts.astype(np.float32)))
+
+    def plan(
+        self,
+        request: orchestrator_pb2.PlanRequest,
+        deadline: float,
+        is_cancelled: Callable[[], bool] | None = None,
+    ) -> orchestrator_pb2.PlanResponse:
+        """Segment, complete (unless off), generate and rank grasps. ``deadline``: monotonic s."""
+        t0 = time.monotonic()
+        timings: dict[str, float] = {}
+        opts = request.options
+        if not request.prompt.strip():
+            raise InvalidArgument("prompt", "must not be empty")
+        if request.category and request.category not in CATEGORIES:
+            raise InvalidArgument(
+                "category", f"unknown category {request.category!r}; known: {list(CATEGORIES)}"
+            )
+        convert.from_frame(request.frame, "frame")  # validate before queueing
+        completion = opts.completion != orchestrator_pb2.COMPLETION_OFF
+        k = opts.top_k or self.config.top_k
+        cone = opts.cone_deg or self.config.cone_deg
+
+        t = time.monotonic()
+        item = segment_pb2.SegmentItem(frame=request.frame, prompts=[request.prompt])
+        inst = self.segment_queue(_Work(item, deadline), deadline, is_cancelled)
+        timings["segment"] = time.monotonic() - t
+        category = request.category or inst.category
+        mask = convert.decode_mask(inst.mask, "segment.mask")
+        resp = orchestrator_pb2.PlanResponse(
+            mask=inst.mask,
+            category=category,
+            category_confidence=inst.category_confidence,
+            partial=inst.cloud,
+        )
+        table = convert.to_plane(self.table)
+        surface = inst.cloud
+        if completion:
+            t = time.monotonic()
+            citem = complete_pb2.CompleteItem(
+                partial=inst.cloud,
+                camera=request.frame.camera,
+                table=table,
+                num_hypotheses=opts.num_hypotheses,
+                seed=opts.seed,
+            )
+            done = self._complete_queue(category)(_Work(citem, deadline), deadline, is_cancelled)
+            timings["complete"] = time.monotonic() - t
+            resp.completed.CopyFrom(done.mesh)
+            surface = done.surface
+        t = time.monotonic()
+        gitem = grasp_pb2.GenerateItem(
+            object=surface,
+            scene=self._scene_cloud(request.frame, mask),
+            table=table,
+            gripper=opts.gripper or "franka",
+            max_grasps=self.config.num_grasps,
+            seed=opts.seed,
+        )
+        timings["scene_cloud"] = time.monotonic() - t
+        t = time.monotonic()
+        generated = self.grasp_queue(_Work(gitem, deadline), deadline, is_cancelled)
+        timings["grasp"] = time.monotonic() - t
+        t = time.monotonic()
+        grasps = [
+            convert.from_grasp(g, f"grasp.grasps[{i}]") for i, g in enumerate(generated.grasps)
+        ]
+        ranked = rank_grasps(grasps, k, cone)
+        inside = in_cone(np.array([g.approach for g in ranked]).reshape(-1, 3), cone)
+        resp.grasps.extend(convert.to_grasp(g) for g in ranked)
+        resp.in_cone.extend(bool(x) for x in inside)
+        timings["rank"] = time.monotonic() - t
+        timings["total"] = time.monotonic() - t0
+        resp.timings.seconds.update(timings)
+        self.metrics.pipeline.labels("PlanGrasps", "on" if completion else "off").observe(
+            timings["total"]
+        )
+        return resp
+
+    # ---------------------------------------------------------------- pick
+
+    def pick(
+        self,
+        request: orchestrator_pb2.PickRequest,
+        deadline: float,
+        is_cancelled: Callable[[], bool] | None = None,
+    ) -> orchestrator_pb2.PickResponse:
+        """Capture from the executor, plan, execute the ranked grasps until one plans."""
+        t0 = time.monotonic()
+        stub = self.executor()
+        address = self.config.executor
+        try:
+            cap = stub.Capture(
+                executor_pb2.CaptureRequest(), timeout=max(deadline - time.monotonic(), 0.01)
+            )
+        except grpc.RpcError as e:
+            raise _downstream("executor", address, e) from e
+        t_capture = time.monotonic() - t0
+        plan = self.plan(
+            orchestrator_pb2.PlanRequest(
+                frame=cap.frame,
+                prompt=request.prompt,
+                category=request.category,
+                options=request.options,
+            ),
+            deadline,
+            is_cancelled,
+        )
+        out = orchestrator_pb2.PickResponse(plan=plan)
+        if not plan.grasps:
+            out.timings.seconds.update({"capture": t_capture, "total": time.monotonic() - t0})
+            return out
+        t = time.monotonic()
+        try:
+            ex = stub.Execute(
+                executor_pb2.ExecuteRequest(
+                    candidates=plan.grasps, keep_object=request.keep_object
+                ),
+                timeout=max(deadline - time.monotonic(), 0.01),
+            )
+        except grpc.RpcError as e:
+            raise _downstream("executor", address, e) from e
+        out.attempts.extend(ex.attempts)
+        out.success = ex.success
+        out.timings.seconds.update(
+            {"capture": t_capture, "execute": time.monotonic() - t, "total": time.monotonic() - t0}
+        )
+        completion = request.options.completion != orchestrator_pb2.COMPLETION_OFF
+        self.metrics.pipeline.labels("Pick", "on" if completion else "off").observe(
+            time.monotonic() - t0
+        )
+        return out
