@@ -41,9 +41,7 @@ def rank_indices(
     return order[:k]
 
 
-def rank_grasps(
-    grasps: Sequence[Grasp], k: int = TOP_K, cone_deg: float = CONE_DEG
-) -> list[Grasp]:
+def rank_grasps(grasps: Sequence[Grasp], k: int = TOP_K, cone_deg: float = CONE_DEG) -> list[Grasp]:
     """The ranked top ``k`` grasps: in-cone first by score, then the rest by score."""
     if not grasps:
         return []
