@@ -11,7 +11,7 @@ setup:  ## install system packages, .venv, torch (CPU) and the project
 	bash scripts/setup.sh
 
 demo: setup  ## the main job: a full pick in the embedded stack, picture in out/
-	$(PY) -m orchestrator.cli pick --out $(OUT)
+	$(PY) -m orchestrator.cli pick --prompt "green apple" --seed 5 --out $(OUT)
 
 test: setup lint  ## lint, then the whole test suite
 	$(PY) -m pytest -q

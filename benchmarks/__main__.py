@@ -8,6 +8,10 @@ import sys
 BENCHMARKS = {
     "executor": "benchmarks.executor",
     "segment": "benchmarks.segment",
+    "grasp": "benchmarks.grasp",
+    "complete": "benchmarks.complete",
+    "pick": "benchmarks.pick",
+    "load": "benchmarks.load",
 }
 
 

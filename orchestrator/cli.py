@@ -1,9 +1,14 @@
-"""scgrasp command line. `scgrasp pick` runs one pick and writes a picture.
+"""scgrasp command line.
 
-Until the segment, complete and grasp services exist, `pick` runs the executor as a real gRPC
-server on a loopback port (or talks to one at --executor), builds a cluttered scene, chooses the
-prompted object from the scene's ground truth and executes ORACLE grasps computed from the true
-object shape and pose. The picture says so.
+    scgrasp pick  [--prompt "red bowl"] [--layout B] [--clutter normal] [--seed 7] [--no-completion]
+    scgrasp pick  --address HOST:PORT [--executor HOST:PORT]    # against a running stack
+    scgrasp oracle-pick ...                                      # the executor with oracle grasps
+
+`pick` runs the paper's pipeline: with no --address it starts the embedded stack (every service
+a real gRPC server on a loopback port in this process); it resets the executor's scene (when it
+knows the executor), sends Pick to the orchestrator, prints every stage and attempt, and writes
+a picture: the frame with the target mask, the completed shape, the ranked grasps, the scene
+after the pick.
 """
 
 from __future__ import annotations
@@ -18,71 +23,144 @@ import grpc
 import numpy as np
 import trimesh
 
+from orchestrator.client import Client
+from orchestrator.clients import make_channel
 from orchestrator.picture import pick_figure
 from scgrasp import convert
 from scgrasp.api.v1 import executor_pb2 as pb
 from scgrasp.api.v1 import executor_pb2_grpc
-from scgrasp.server.runner import channel_options
 from scgrasp.types import Grasp
 
 CLUTTER = {"easy": pb.CLUTTER_EASY, "normal": pb.CLUTTER_NORMAL, "hard": pb.CLUTTER_HARD}
 OUTCOME = {v: k.removeprefix("OUTCOME_").lower() for k, v in pb.AttemptOutcome.items()}
 
 
-def _match(prompt: str, objects) -> pb.ObjectState:
-    """The object whose colour + label shares most words with the prompt (ground truth)."""
-    words = set(prompt.lower().replace("-", " ").split())
+def _describe(o) -> str:
+    return f"{o.color_name} {o.label}"
 
-    def score(o):
-        names = set(f"{o.color_name} {o.label} {o.category}".lower().replace("-", " ").split())
-        return (len(words & names), o.is_target)
 
-    live = [o for o in objects if not o.removed]
-    best = max(live, key=score)
-    if score(best)[0] == 0:
-        raise SystemExit(
-            f"no object matches {prompt!r}; the scene has: "
-            f"{', '.join(f'{o.color_name} {o.label}' for o in live)}"
-        )
-    return best
+def _default_prompt(scene) -> str:
+    target = next(o for o in scene.objects if o.is_target)
+    return _describe(target)
 
 
 def pick(args: argparse.Namespace) -> int:
-    from services.executor.oracle import oracle_grasps
-
-    handle = None
-    address = args.executor
+    stack = None
+    address, executor = args.address, args.executor
     if not address:
-        from services.executor.config import ExecutorConfig
-        from services.executor.server import start
+        from orchestrator.stack import start_stack
 
-        handle = start(ExecutorConfig(objects_dir=args.objects), block_until_ready=True)
-        address = handle.address
-    channel = grpc.insecure_channel(address, options=channel_options(64 << 20))
+        t = time.perf_counter()
+        stack = start_stack(args.objects)
+        address, executor = stack.address, stack.handles["executor"].address
+        print(
+            f"embedded stack up in {time.perf_counter() - t:.1f} s: "
+            + ", ".join(f"{k} {h.address}" for k, h in stack.handles.items())
+        )
+    try:
+        ex = executor_pb2_grpc.ExecutorServiceStub(make_channel(executor)) if executor else None
+        scene = None
+        if ex is not None:
+            scene = ex.Reset(
+                pb.ResetRequest(
+                    seed=args.seed,
+                    layout=args.layout,
+                    clutter=CLUTTER[args.clutter],
+                    depth_noise=True,
+                ),
+                timeout=120,
+            ).scene
+            print(
+                f"scene seed {args.seed}, layout {args.layout}, {args.clutter} clutter: "
+                + ", ".join(_describe(o) for o in scene.objects)
+            )
+        prompt = args.prompt or (_default_prompt(scene) if scene else None)
+        if not prompt:
+            raise SystemExit("--prompt is needed when the executor is not known")
+        before = ex.Capture(pb.CaptureRequest(), timeout=30) if ex else None
+        with Client(address) as client:
+            result = client.pick(
+                prompt,
+                completion=not args.no_completion,
+                top_k=args.top_k,
+                seed=args.seed,
+                timeout_s=300,
+            )
+        plan = result.plan
+        print(
+            f"prompt {prompt!r} -> category {plan.category} "
+            f"({plan.category_confidence:.2f}), {plan.mask.sum()} mask pixels, "
+            f"{len(plan.partial.points)} points"
+        )
+        stages = ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in plan.timings.items())
+        print(f"PlanGrasps: {stages}")
+        lines = [
+            f"prompt {prompt!r} -> {plan.category}; completion "
+            f"{'off' if args.no_completion else 'on'}",
+            f"plan {plan.timings.get('total', 0):.2f} s ({stages})",
+        ]
+        for a in result.attempts:
+            if a.outcome == "skipped":
+                continue
+            line = f"grasp {a.index + 1}: {a.outcome} ({a.detail})"
+            if a.held_object_id:
+                held = (
+                    next(
+                        (_describe(o) for o in scene.objects if o.id == a.held_object_id),
+                        a.held_object_id,
+                    )
+                    if scene
+                    else a.held_object_id
+                )
+                line += f", holding {held}"
+            lines.append(line)
+            print(line)
+        lines.append("SUCCESS" if result.success else "FAILED")
+        print("SUCCESS" if result.success else "FAILED")
+        if before is not None:
+            after = ex.Capture(pb.CaptureRequest(), timeout=30)
+            executed = next(
+                (a.index for a in result.attempts if a.outcome not in ("no_plan", "skipped")), -1
+            )
+            out = Path(args.out) / "pick.png"
+            pick_figure(
+                out,
+                title=f"{prompt!r}: segment -> "
+                f"{'complete -> ' if not args.no_completion else ''}grasp -> rank -> "
+                f"execute ({args.clutter} clutter, layout {args.layout}, seed {args.seed})",
+                rgb=convert.from_tensor(before.frame.rgb, "rgb"),
+                depth=convert.from_tensor(before.frame.depth, "depth"),
+                mask=plan.mask,
+                camera=convert.from_camera(before.frame.camera, "camera"),
+                grasps=plan.grasps,
+                executed=executed,
+                outcome_lines=lines,
+                after_rgb=convert.from_tensor(after.frame.rgb, "rgb"),
+                completed_vertices=None if plan.completed is None else plan.completed.vertices,
+                partial_points=plan.partial.points,
+            )
+            print(f"picture: {out}")
+        return 0 if result.success else 1
+    finally:
+        if stack is not None:
+            stack.stop()
+
+
+def oracle_pick(args: argparse.Namespace) -> int:
+    """The executor alone with oracle grasps from the true shape (a check of the world)."""
+    from services.executor.config import ExecutorConfig
+    from services.executor.oracle import oracle_grasps
+    from services.executor.server import start
+
+    handle = start(ExecutorConfig(objects_dir=args.objects), block_until_ready=True)
+    channel = grpc.insecure_channel(handle.address)
     stub = executor_pb2_grpc.ExecutorServiceStub(channel)
     try:
-        t0 = time.perf_counter()
         scene = stub.Reset(
-            pb.ResetRequest(
-                seed=args.seed, layout=args.layout, clutter=CLUTTER[args.clutter], depth_noise=True
-            ),
+            pb.ResetRequest(seed=args.seed, layout=args.layout, clutter=CLUTTER[args.clutter]),
             timeout=120,
         ).scene
-        cap = stub.Capture(pb.CaptureRequest(with_ground_truth=True), timeout=30)
-        target = (
-            _match(args.prompt, scene.objects)
-            if args.prompt
-            else next(o for o in scene.objects if o.is_target)
-        )
-        prompt = args.prompt or f"{target.color_name} {target.label}"
-        print(
-            f"scene seed {args.seed}, layout {args.layout}, {args.clutter} clutter: "
-            f"{', '.join(f'{o.color_name} {o.label}' for o in scene.objects)}"
-        )
-        print(
-            f"prompt {prompt!r} -> {target.id} ({target.color_name} {target.label}), "
-            f"visible fraction {target.visible_fraction:.2f}"
-        )
+        target = next(o for o in scene.objects if o.is_target)
         gt = stub.GetGroundTruth(pb.GroundTruthRequest(with_meshes=True), timeout=30)
         meshes = {m.id: convert.from_mesh(m.mesh, "mesh") for m in gt.meshes}
         tm = meshes[target.id]
@@ -94,72 +172,50 @@ def pick(args: argparse.Namespace) -> int:
             rng=np.random.default_rng(args.seed),
             max_grasps=args.top_k,
         )
-        grasps = [Grasp(p, w, s) for p, w, s in found]
-        print(f"{len(grasps)} oracle grasps (true shape and pose)")
-        if not grasps:
-            print("no grasp found")
-            return 1
         resp = stub.Execute(
             pb.ExecuteRequest(
-                candidates=[convert.to_grasp(g) for g in grasps],
+                candidates=[convert.to_grasp(Grasp(p, w, s)) for p, w, s in found],
                 target_id=target.id,
             ),
             timeout=600,
         )
-        lines = [f"prompt: {prompt!r} -> {target.color_name} {target.label}"]
         for a in resp.attempts:
-            if a.outcome == pb.OUTCOME_SKIPPED:
-                continue
-            line = (
-                f"grasp {a.index + 1}: {OUTCOME[a.outcome]} ({a.detail}; plan "
-                f"{a.plan_s * 1e3:.0f} ms, lifted {a.lifted_m * 100:.1f} cm)"
-            )
-            lines.append(line)
-            print(line)
-        lines.append(
-            f"{'SUCCESS' if resp.success else 'FAILED'} in {time.perf_counter() - t0:.1f} s wall"
-        )
-        after = stub.Capture(pb.CaptureRequest(), timeout=30)
-        seg = convert.from_tensor(cap.instance_mask, "instance_mask")
-        out = Path(args.out) / "pick.png"
-        pick_figure(
-            out,
-            title=f"{prompt!r}: oracle grasps (true shape; segment/complete/grasp services not "
-            f"yet in the loop), {args.clutter} clutter, seed {args.seed}",
-            rgb=convert.from_tensor(cap.frame.rgb, "rgb"),
-            depth=convert.from_tensor(cap.frame.depth, "depth"),
-            mask=seg == target.segmentation_id,
-            camera=convert.from_camera(cap.frame.camera, "camera"),
-            grasps=grasps,
-            executed=resp.executed_index,
-            outcome_lines=lines,
-            after_rgb=convert.from_tensor(after.frame.rgb, "rgb"),
-        )
-        print(f"{'SUCCESS' if resp.success else 'FAILED'}; picture: {out}")
+            if a.outcome != pb.OUTCOME_SKIPPED:
+                print(
+                    f"{_describe(target)}: grasp {a.index + 1}: {OUTCOME[a.outcome]} ({a.detail})"
+                )
         return 0 if resp.success else 1
     finally:
         channel.close()
-        if handle is not None:
-            handle.stop(0)
+        handle.stop(0)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="scgrasp", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("pick", help="one pick in a simulated cluttered scene, with a picture")
-    p.add_argument("--prompt", help='what to pick, e.g. "red bowl" (default: the scene target)')
-    p.add_argument("--layout", default="B", choices=["random", "A", "B"])
-    p.add_argument("--clutter", default="normal", choices=list(CLUTTER))
-    p.add_argument("--seed", type=int, default=7)
-    p.add_argument("--top-k", type=int, default=5)
-    p.add_argument("--objects", help="object folder in place of the procedural families")
-    p.add_argument("--executor", help="address of a running executor (default: embedded)")
-    p.add_argument("--out", default="out", help="folder for pick.png")
+    for name, helptext in [
+        ("pick", "one pick through the pipeline, with a picture"),
+        ("oracle-pick", "one pick with oracle grasps (checks the world)"),
+    ]:
+        p = sub.add_parser(name, help=helptext)
+        p.add_argument("--prompt", help='what to pick, e.g. "red bowl" (default: the target)')
+        p.add_argument("--layout", default="B", choices=["random", "A", "B"])
+        p.add_argument("--clutter", default="normal", choices=list(CLUTTER))
+        p.add_argument("--seed", type=int, default=7)
+        p.add_argument("--top-k", type=int, default=5)
+        p.add_argument("--objects", help="object folder in place of the procedural families")
+        if name == "pick":
+            p.add_argument("--address", help="a running orchestrator (default: embedded stack)")
+            p.add_argument("--executor", help="its executor, to reset the scene")
+            p.add_argument(
+                "--no-completion",
+                action="store_true",
+                help="grasp the partial cloud (the paper's baseline)",
+            )
+            p.add_argument("--out", default="out", help="folder for pick.png")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
-    if args.command == "pick":
-        return pick(args)
-    return 2
+    return pick(args) if args.command == "pick" else oracle_pick(args)
 
 
 if __name__ == "__main__":

@@ -49,8 +49,11 @@ def pick_figure(
     executed: int,
     outcome_lines: list[str],
     after_rgb: np.ndarray | None = None,
+    completed_vertices: np.ndarray | None = None,
+    partial_points: np.ndarray | None = None,
 ) -> Path:
-    """Write a 2x2 PNG: frame + mask, depth, ranked grasps, the scene after the pick."""
+    """Write a 2x2 PNG: frame + mask, the completed shape over the frame (or the depth when
+    there is none), ranked grasps, the scene after the pick."""
     plt.switch_backend("Agg")
     fig, axes = plt.subplots(2, 2, figsize=(12, 9.4))
     ax = axes[0, 0]
@@ -62,9 +65,21 @@ def pick_figure(
         ax.contour(mask, levels=[0.5], colors="lime", linewidths=1.2)
     ax.set_title("RGB frame and target mask")
     ax = axes[0, 1]
-    im = ax.imshow(np.where(np.isfinite(depth), depth, np.nan), cmap="viridis")
-    fig.colorbar(im, ax=ax, fraction=0.035, label="depth (m)")
-    ax.set_title(f"depth ({np.isnan(depth).mean() * 100:.1f}% missing)")
+    if completed_vertices is not None and len(completed_vertices):
+        ax.imshow(rgb, alpha=0.45)
+        uv = project(camera, completed_vertices)
+        ax.scatter(uv[:, 0], uv[:, 1], s=2, c="deepskyblue", alpha=0.5, label="completed")
+        if partial_points is not None and len(partial_points):
+            uvp = project(camera, partial_points)
+            ax.scatter(uvp[:, 0], uvp[:, 1], s=2, c="red", alpha=0.6, label="observed")
+        ax.set_xlim(0, rgb.shape[1])
+        ax.set_ylim(rgb.shape[0], 0)
+        ax.legend(loc="upper right", markerscale=4, fontsize=8)
+        ax.set_title("completed shape (blue) over the observed points (red)")
+    else:
+        im = ax.imshow(np.where(np.isfinite(depth), depth, np.nan), cmap="viridis")
+        fig.colorbar(im, ax=ax, fraction=0.035, label="depth (m)")
+        ax.set_title(f"depth ({np.isnan(depth).mean() * 100:.1f}% missing)")
     ax = axes[1, 0]
     ax.imshow(rgb)
     colors = plt.cm.autumn(np.linspace(0, 0.8, max(len(grasps), 1)))
@@ -86,6 +101,13 @@ def pick_figure(
         va="bottom",
         bbox=dict(facecolor="black", alpha=0.65),
     )
+    if mask is not None and mask.any():  # zoom the shape and grasp panels on the target
+        v, u = np.nonzero(mask)
+        cu, cv = (u.min() + u.max()) / 2, (v.min() + v.max()) / 2
+        half = max(u.max() - u.min(), v.max() - v.min(), 60) * 1.6
+        for a in (axes[0, 1], axes[1, 0]):
+            a.set_xlim(cu - half, cu + half)
+            a.set_ylim(cv + half * 0.75, cv - half * 0.75)
     for a in axes.ravel():
         a.set_axis_off()
     fig.suptitle(title, fontsize=12)

@@ -53,6 +53,7 @@ def start_stack(
     checkpoints: Path | None = None,
     batching_enabled: bool = True,
     metrics: bool = False,
+    batching: dict | None = None,
 ) -> Stack:
     """Start executor (optional), segment, grasp, complete (every category with a checkpoint, in
     one process) and the orchestrator, each on 127.0.0.1 with a free port, all SERVING."""
@@ -89,6 +90,7 @@ def start_stack(
             grasp=handles["grasp"].address,
             complete={"*": handles["complete"].address},
             batching_enabled=batching_enabled,
+            **({"batching": batching} if batching else {}),
         )
         orch, pipeline = start_orchestrator(config)
         handles["orchestrator"] = orch

@@ -466,11 +466,18 @@ class LatentDiffusion(nn.Module):
     ) -> torch.Tensor:
         """DDIM (eta 0) samples: (B, N, 3) partial -> (B, hypotheses, latent_dim) raw latents."""
         b = partial.shape[0]
-        steps = steps or self.cfg.ddim_steps
         cond = self.cond(partial).repeat_interleave(hypotheses, 0)
         x = torch.randn(
             b * hypotheses, self.cfg.latent_dim, generator=generator, device=partial.device
         )
+        return self.ddim(cond, x, steps).view(b, hypotheses, -1)
+
+    @torch.no_grad()
+    def ddim(self, cond: torch.Tensor, x: torch.Tensor, steps: int | None = None) -> torch.Tensor:
+        """DDIM (eta 0) from given start noise: condition tokens (M, T, cond_dim) (one row per
+        sample, e.g. ``self.cond(partial)`` repeated per hypothesis) and noise x (M, latent_dim)
+        -> (M, latent_dim) raw latents. ``sample`` is this with fresh noise."""
+        steps = steps or self.cfg.ddim_steps
         ts = torch.linspace(self.cfg.timesteps - 1, 0, steps).round().long().tolist()
         for i, t in enumerate(ts):
             ab = self.alpha_bar[t]
@@ -481,8 +488,7 @@ class LatentDiffusion(nn.Module):
             ab_prev = self.alpha_bar[ts[i + 1]]
             eps = (x - ab.sqrt() * x0) / (1 - ab).sqrt()
             x = ab_prev.sqrt() * x0 + (1 - ab_prev).sqrt() * eps
-        z = x * self.latent_std + self.latent_mean
-        return z.view(b, hypotheses, -1)
+        return x * self.latent_std + self.latent_mean
 
 
 # --------------------------------------------------------------------------- the whole model

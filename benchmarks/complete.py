@@ -1,0 +1,542 @@
+"""Complete benchmark: shape completion quality against ground truth on executor scenes, baselines,
+latency per request and per-object cost by batch size.
+
+    python -m benchmarks complete [--per-category 10] [--levels easy,normal,hard]
+        [--categories apple,bottle] [--checkpoints DIR] [--objects DIR] [--threads 1]
+
+Scenes: ``services.executor.core.Executor`` in-process, ``ResetSpec(seed, clutter=level,
+target_category=cat)`` with objects from the procedural families' *test* split (never used in
+training; ``--objects DIR`` uses a mesh folder), depth noise on. The target's observed points
+are its pixels in the renderer's true instance mask (no segmentation here) with valid depth,
+back-projected to the world. Ground truth: the target's world mesh (``ground_truth()``).
+
+Metrics, per category and clutter level (mean over scenes):
+
+- **Chamfer** (mm): bidirectional, ``0.5 * (mean_a min_b |a - b| + mean_b min_a |a - b|)`` with
+  L2 distances, 16,384 area-weighted surface points on each side (the partial baseline uses all
+  its observed points), world frame, metres -> mm.
+- **F-score @ 5 mm**: 2 P R / (P + R), P = fraction of predicted points within 5 mm of the ground
+  truth, R = fraction of ground-truth points within 5 mm of the prediction (same samples).
+- **success**: the completion returned a valid mesh (>= 4 faces, finite vertices).
+
+Baselines, same scenes: ``partial`` (the observed cloud itself), ``template`` (the category's
+mean shape: the mean SDF of 50 training-split shapes in their upright object frame on a 41^3
+grid, meshed; posed to the observation by the best of 16 upright / lying poses, each refined
+by point-to-plane ICP, see ``place_template``), and
+``mirror_hull`` (the observed cloud mirrored about the vertical plane perpendicular to the view
+through its silhouette depth, the 95th percentile of canonical x, then the convex hull of both).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from benchmarks.common import RESULTS, md_table, percentiles, write_results
+
+log = logging.getLogger(__name__)
+
+LEVELS = ("easy", "normal", "hard")
+POINTS = 16384
+FSCORE_M = 0.005
+BASE_SEED = 1_000_000
+TARGETS = {
+    "issue": {
+        "chamfer_mm_normal": 3.0,
+        "fscore_5mm_normal": 0.90,
+        "success_rate": 1.0,
+        "latency_ms_p50": 300.0,
+        "batch16_over_batch1_per_object_cost": 1.0,
+    }
+}
+
+
+# --------------------------------------------------------------------------- metrics
+
+
+def surface_samples(mesh: trimesh.Trimesh, n: int, seed: int) -> np.ndarray:
+    """(n, 3) area-weighted surface points of ``mesh`` (deterministic by seed)."""
+    from services.complete.data import sample_surface
+
+    return sample_surface(mesh, n, np.random.default_rng(seed))[0]
+
+
+def chamfer_fscore(pred: np.ndarray, gt: np.ndarray, tau: float = FSCORE_M) -> tuple[float, float]:
+    """(Chamfer mm as in the module docstring, F-score at ``tau`` metres) of two point sets."""
+    from scipy.spatial import cKDTree
+
+    d_pg = cKDTree(gt).query(pred)[0]
+    d_gp = cKDTree(pred).query(gt)[0]
+    p, r = float((d_pg < tau).mean()), float((d_gp < tau).mean())
+    f = 2 * p * r / (p + r) if p + r > 0 else 0.0
+    return float(500.0 * (d_pg.mean() + d_gp.mean())), f
+
+
+def valid_mesh(v: np.ndarray, f: np.ndarray) -> bool:
+    return len(f) >= 4 and len(v) >= 4 and bool(np.all(np.isfinite(v)))
+
+
+def observed_points(cap, target_sid: int) -> np.ndarray:
+    """(N, 3) world points of the target's valid-depth pixels in the true instance mask."""
+    cam = cap.frame.camera
+    k = cam.intrinsics
+    depth = cap.frame.depth
+    sel = (cap.instance_mask == target_sid) & np.isfinite(depth) & (depth > 0)
+    v, u = np.nonzero(sel)
+    z = depth[v, u].astype(float)
+    pc = np.stack([(u + 0.5 - k.cx) / k.fx * z, (v + 0.5 - k.cy) / k.fy * z, z], 1)
+    m = cam.camera_to_world
+    return pc @ m[:3, :3].T + m[:3, 3]
+
+
+# --------------------------------------------------------------------------- baselines
+
+
+def mirror_hull(points_world: np.ndarray, camera_world: np.ndarray) -> trimesh.Trimesh:
+    """Convex hull of the cloud and its mirror image about the vertical plane perpendicular to
+    the view through the 95th percentile of canonical x (the silhouette depth)."""
+    from services.complete.data import canonical_from_observation
+    from services.complete.inference import transform
+
+    w_can = canonical_from_observation(points_world, camera_world)
+    p = transform(np.linalg.inv(w_can), points_world)
+    xc = float(np.percentile(p[:, 0], 95))
+    q = p.copy()
+    q[:, 0] = 2 * xc - q[:, 0]
+    hull = trimesh.convex.convex_hull(np.concatenate([p, q]))
+    hull.apply_transform(w_can)
+    return hull
+
+
+@dataclass
+class Template:
+    """A category's mean shape in the object frame (origin at the centre of mass, upright).
+
+    mesh: the meshed mean SDF; points / normals: (4096, 3) surface samples of it, outward;
+    kind: "mean_sdf", or "medoid" when the mean SDF has no surface (thin walls of different
+    sizes, e.g. bowls, average to all-positive).
+    """
+
+    mesh: trimesh.Trimesh
+    points: np.ndarray
+    normals: np.ndarray
+    kind: str
+
+
+def category_template(category: str, cube, shapes: int = 50, grid: int = 41) -> Template:
+    """Mean SDF of ``shapes`` train-split shapes (``data.shape_source(category, None, "train")``,
+    the training data's source) in their object frame on a ``grid``^3 lattice over
+    [-h, h]^3 (h: the category's cube half-size), meshed at 0."""
+    import open3d as o3d
+
+    from services.complete.data import _o3d_scene, sample_surface, shape_source
+    from services.complete.model import extract_surface
+
+    src = shape_source(category, None, "train")
+    meshes = [src(i, np.random.default_rng([0, i, 0])).mesh for i in range(shapes)]
+    h = cube.half
+    lin = np.linspace(-h, h, grid)
+    q = np.stack(np.meshgrid(lin, lin, lin, indexing="ij"), -1).reshape(-1, 3)
+    qt = o3d.core.Tensor(q.astype(np.float32))
+    sdfs = np.stack(
+        [_o3d_scene([m]).compute_signed_distance(qt, nsamples=3).numpy() for m in meshes]
+    )
+    mean = sdfs.mean(0)
+    v, f = extract_surface(mean.reshape((grid,) * 3), np.full(3, -h), 2 * h / (grid - 1))
+    kind = "mean_sdf"
+    if len(f) == 0:
+        medoid = int(np.argmin(np.abs(sdfs - mean).mean(1)))
+        v, f, kind = np.asarray(meshes[medoid].vertices), np.asarray(meshes[medoid].faces), "medoid"
+    mesh = trimesh.Trimesh(v, f)
+    if mesh.volume < 0:
+        mesh.invert()
+    pts, nrm = sample_surface(mesh, 4096, np.random.default_rng(0))
+    return Template(mesh, pts, nrm, kind)
+
+
+def _rot(axis: int, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    r = np.eye(3)
+    r[i, i], r[i, j], r[j, i], r[j, j] = c, -s, s, c
+    return r
+
+
+def place_template(
+    template: Template, points_world: np.ndarray, camera_world: np.ndarray, seed: int
+) -> trimesh.Trimesh:
+    """The template posed to fit the observation (world frame): 16 candidate poses in the
+    observation's canonical frame (upright at 8 yaws, lying at 8 yaws), each resting on the
+    table with its front at the observed front and centred on the observed y, refined by
+    point-to-plane ICP (Open3D, 3 cm correspondences); the one whose surface is closest to the
+    observed points (mean distance, capped at 2 cm) wins."""
+    from scipy.spatial import cKDTree
+
+    from services.complete.data import canonical_from_observation
+    from services.complete.inference import InferenceConfig, icp_correction, transform
+
+    w_can = canonical_from_observation(points_world, camera_world)
+    can_w = np.linalg.inv(w_can)
+    p = transform(can_w, points_world)
+    cam = transform(can_w, camera_world[None])[0]
+    rng = np.random.default_rng(seed)
+    p = p[rng.choice(len(p), min(len(p), 1024), replace=False)]
+    loose = InferenceConfig(
+        icp_max_distance_m=0.03, icp_max_translation_m=0.08, icp_max_rotation_deg=45.0
+    )
+    best = (np.inf, None)
+    for lying in (False, True):
+        for yaw in np.arange(8) * (np.pi / (8 if lying else 4)):
+            r = _rot(2, yaw) @ (_rot(1, np.pi / 2) if lying else np.eye(3))
+            tp, tn = template.points @ r.T, template.normals @ r.T
+            shift = np.array(
+                [p[:, 0].min() - tp[:, 0].min(), p[:, 1].mean() - tp[:, 1].mean(), -tp[:, 2].min()]
+            )
+            tp = tp + shift
+            corr, _ = icp_correction(p, tp, tn, cam, loose)
+            tp2 = transform(corr, tp)
+            err = float(np.minimum(cKDTree(tp2).query(p)[0], 0.02).mean())
+            if err < best[0]:
+                m = np.eye(4)
+                m[:3, :3], m[:3, 3] = r, shift
+                best = (err, corr @ m)
+    mesh = template.mesh.copy()
+    mesh.apply_transform(w_can @ best[1])
+    return mesh
+
+
+# --------------------------------------------------------------------------- the run
+
+
+def _mean(xs: list[float]) -> float | None:
+    xs = [x for x in xs if x is not None and np.isfinite(x)]
+    return float(np.mean(xs)) if xs else None
+
+
+def _png(path: Path, examples: dict, levels: list[str], categories: list[str]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = [(lv, kind) for lv in levels for kind in ("input", "completion", "ground truth")]
+    fig = plt.figure(figsize=(2.2 * len(cols), 2.2 * len(categories)))
+    for r, cat in enumerate(categories):
+        for c, (lv, kind) in enumerate(cols):
+            ax = fig.add_subplot(len(categories), len(cols), r * len(cols) + c + 1, projection="3d")
+            ex = examples.get((lv, cat))
+            ax.set_axis_off()
+            if r == 0:
+                ax.set_title(f"{lv}: {kind}", fontsize=8)
+            if ex is None:
+                continue
+            pts = ex[kind]
+            if pts is None or len(pts) == 0:
+                ax.text2D(0.3, 0.5, "none", transform=ax.transAxes, fontsize=7)
+                continue
+            ref = ex["ground truth"]
+            ctr, ext = ref.mean(0), float(np.ptp(ref, 0).max()) * 0.6 + 1e-3
+            pts = pts[:: max(1, len(pts) // 3000)]
+            ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=0.3, c=pts[:, 2], cmap="viridis")
+            for set_lim, i in ((ax.set_xlim, 0), (ax.set_ylim, 1), (ax.set_zlim, 2)):
+                set_lim(ctr[i] - ext, ctr[i] + ext)
+            ax.view_init(elev=25, azim=ex["azim"])
+            if c % 3 == 0:
+                ax.text2D(0.0, 0.9, cat, transform=ax.transAxes, fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def batch_cost(completer, observations: list, sizes=(1, 4, 16), repeats: int = 2) -> dict:
+    """Per-object wall seconds of ``completer.complete`` at each batch size (best of repeats)."""
+    out = {}
+    pool = [observations[i % len(observations)] for i in range(max(sizes))]
+    for b in sizes:
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            if b == 1:
+                for o in pool[:4]:
+                    completer.complete([o])
+                best = min(best, (time.perf_counter() - t0) / 4)
+            else:
+                completer.complete(pool[:b])
+                best = min(best, (time.perf_counter() - t0) / b)
+        out[str(b)] = best
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    from scgrasp.errors import ScgraspError
+    from scgrasp.objects import CATEGORIES
+    from services.complete.data import Cube
+    from services.complete.inference import InferenceConfig, Observation
+    from services.complete.registry import DEFAULT_CHECKPOINTS, ModelRegistry
+    from services.executor.config import ExecutorConfig
+    from services.executor.core import Executor, ResetSpec
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--per-category", type=int, default=10)
+    ap.add_argument("--levels", default=",".join(LEVELS))
+    ap.add_argument("--categories", default=",".join(CATEGORIES))
+    ap.add_argument("--checkpoints", default=str(DEFAULT_CHECKPOINTS))
+    ap.add_argument("--objects", default=None, help="a <category>/<name>.* mesh folder")
+    ap.add_argument("--hypotheses", type=int, default=4)
+    ap.add_argument("--ddim-steps", type=int, default=10)
+    ap.add_argument("--refine-steps", type=int, default=0, help="test-time latent refinement")
+    ap.add_argument("--template-shapes", type=int, default=50)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads")
+    ap.add_argument("--no-batch", action="store_true", help="skip the batch-size measurement")
+    ap.add_argument("--out", default=str(RESULTS))
+    a = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    import torch
+
+    torch.set_num_threads(a.threads)
+    levels = [s for s in a.levels.split(",") if s]
+    cats = [s for s in a.categories.split(",") if s]
+    registry = ModelRegistry(
+        a.checkpoints,
+        max_loaded=len(cats),
+        config=InferenceConfig(
+            hypotheses=a.hypotheses, ddim_steps=a.ddim_steps, refine_steps=a.refine_steps
+        ),
+    )
+    have = set(registry.categories())
+    ex = Executor(ExecutorConfig(objects_dir=a.objects, split="test"))
+    ex.warm_up()
+    t_start = time.perf_counter()
+    templates = {}
+    for cat in cats:
+        t0 = time.perf_counter()
+        templates[cat] = category_template(cat, Cube.for_category(cat), a.template_shapes)
+        log.info(
+            "template %s (%s): %d faces, %.1fs",
+            cat,
+            templates[cat].kind,
+            len(templates[cat].mesh.faces),
+            time.perf_counter() - t0,
+        )
+
+    rows, examples, latency, batch_obs, skipped = [], {}, [], {}, []
+    for li, level in enumerate(levels):
+        for ci, cat in enumerate(cats):
+            completer = registry.get(cat) if cat in have else None
+            done, k = 0, -1
+            while done < a.per_category and k < 3 * a.per_category:
+                k += 1
+                seed = BASE_SEED + 10_000 * li + 1_000 * ci + k
+                try:
+                    ex.reset(ResetSpec(seed, clutter=level, target_category=cat))
+                except ScgraspError as e:  # no such placement for this seed: the next one
+                    log.info("%s %s %d: skipped (%s)", level, cat, seed, e)
+                    skipped.append({"level": level, "category": cat, "seed": seed})
+                    continue
+                done += 1
+                cap = ex.capture()
+                gt = ex.ground_truth()
+                target = next(o for o in cap.objects if o.is_target)
+                gt_mesh = gt.meshes[target.id]
+                gt_pts = surface_samples(gt_mesh, POINTS, seed)
+                obs_pts = observed_points(cap, target.segmentation_id)
+                cam = cap.frame.camera.camera_to_world
+                row = {
+                    "level": level,
+                    "category": cat,
+                    "seed": seed,
+                    "object": target.name,
+                    "visible_fraction": target.visible_fraction,
+                    "observed_points": len(obs_pts),
+                }
+                if len(obs_pts) < 32:
+                    row["note"] = "fewer than 32 observed points"
+                    row["success"] = False if completer else None
+                    rows.append(row)
+                    continue
+                row["chamfer_partial_mm"], row["fscore_partial"] = chamfer_fscore(obs_pts, gt_pts)
+                tm = place_template(templates[cat], obs_pts, cam[:3, 3], seed)
+                tp = surface_samples(tm, POINTS, seed + 1)
+                row["chamfer_template_mm"], row["fscore_template"] = chamfer_fscore(tp, gt_pts)
+                mh = mirror_hull(obs_pts, cam[:3, 3])
+                mp = surface_samples(mh, POINTS, seed + 2)
+                row["chamfer_mirror_mm"], row["fscore_mirror"] = chamfer_fscore(mp, gt_pts)
+                pred_pts = None
+                if completer is not None:
+                    o = Observation(obs_pts, cam, num_hypotheses=a.hypotheses, seed=seed)
+                    batch_obs.setdefault(cat, []).append(o)
+                    t0 = time.perf_counter()
+                    res = completer.complete([o])[0]
+                    latency.append(time.perf_counter() - t0)
+                    row["latency_ms"] = latency[-1] * 1e3
+                    row["mode"] = completer.mode
+                    row["success"] = valid_mesh(res.vertices, res.faces)
+                    if row["success"]:
+                        pm = trimesh.Trimesh(res.vertices, res.faces, process=False)
+                        pred_pts = surface_samples(pm, POINTS, seed + 3)
+                        row["chamfer_mm"], row["fscore_5mm"] = chamfer_fscore(pred_pts, gt_pts)
+                    row["chosen_surface_error_mm"] = 1e3 * next(
+                        h.surface_error_m for h in res.hypotheses if h.chosen
+                    )
+                if (level, cat) not in examples:
+                    rel = cam[:3, 3] - gt_pts.mean(0)
+                    examples[(level, cat)] = {
+                        "input": obs_pts,
+                        "completion": pred_pts,
+                        "ground truth": gt_pts,
+                        "azim": float(np.degrees(np.arctan2(rel[1], rel[0]))),
+                    }
+                rows.append(row)
+                log.info(
+                    "%s %s %d: pts %d cd %s (partial %.1f template %.1f mirror %.1f) load %s",
+                    level,
+                    cat,
+                    seed,
+                    len(obs_pts),
+                    f"{row['chamfer_mm']:.1f}" if "chamfer_mm" in row else "-",
+                    row["chamfer_partial_mm"],
+                    row["chamfer_template_mm"],
+                    row["chamfer_mirror_mm"],
+                    tuple(round(x, 2) for x in os.getloadavg()),
+                )
+    bench_s = time.perf_counter() - t_start
+
+    def table(key: str) -> dict:
+        return {
+            lv: {
+                c: _mean([r.get(key) for r in rows if r["level"] == lv and r["category"] == c])
+                for c in cats
+            }
+            for lv in levels
+        }
+
+    succ = [r["success"] for r in rows if r.get("success") is not None]
+    batch = {}
+    ratio = None
+    if not a.no_batch and batch_obs:
+        cat = max(batch_obs, key=lambda c: len(batch_obs[c]))
+        batch = {
+            "category": cat,
+            "seconds_per_object": batch_cost(registry.get(cat), batch_obs[cat]),
+            "loadavg": os.getloadavg(),
+        }
+        s = batch["seconds_per_object"]
+        ratio = s["16"] / s["1"]
+    modes = {c: registry.get(c).mode for c in cats if c in have}
+    lat = percentiles([x * 1e3 for x in latency], (50, 90, 99))
+    data = {
+        "points": POINTS,
+        "chamfer_definition": (
+            "bidirectional Chamfer: 0.5 * (mean over predicted points of the L2 distance to the "
+            "nearest ground-truth point + mean over ground-truth points of the L2 distance to the "
+            f"nearest predicted point), {POINTS} area-weighted surface samples on each side "
+            "(the partial baseline: all observed points), world frame, mm"
+        ),
+        "fscore_definition": "2PR/(P+R), P/R = fraction of predicted/GT points within 5 mm",
+        "settings": {
+            "per_category": a.per_category,
+            "levels": levels,
+            "categories": cats,
+            "hypotheses": a.hypotheses,
+            "ddim_steps": a.ddim_steps,
+            "refine_steps": a.refine_steps,
+            "threads": a.threads,
+            "checkpoints": a.checkpoints,
+            "objects": a.objects or "procedural test split",
+            "base_seed": BASE_SEED,
+        },
+        "template_kind": {c: t.kind for c, t in templates.items()},
+        "checkpoints_found": sorted(have & set(cats)),
+        "checkpoints_missing": sorted(set(cats) - have),
+        "modes": modes,
+        "chamfer_mm": table("chamfer_mm"),
+        "fscore_5mm": table("fscore_5mm"),
+        "success_rate": float(np.mean(succ)) if succ else None,
+        "success_rate_by_level": {
+            lv: _mean([float(r["success"]) for r in rows if r["level"] == lv and "mode" in r])
+            for lv in levels
+        },
+        "chamfer_mm_partial_baseline": table("chamfer_partial_mm"),
+        "chamfer_mm_template_baseline": table("chamfer_template_mm"),
+        "chamfer_mm_mirror_hull_baseline": table("chamfer_mirror_mm"),
+        "fscore_5mm_partial_baseline": table("fscore_partial"),
+        "fscore_5mm_template_baseline": table("fscore_template"),
+        "fscore_5mm_mirror_hull_baseline": table("fscore_mirror"),
+        "latency_ms_p50": lat["p50"],
+        "latency_ms_p99": lat["p99"],
+        "latency_note": "in-process Completer.complete of one item with its hypotheses",
+        "batch_cost": batch,
+        "batch16_over_batch1_per_object_cost": ratio,
+        "loadavg_end": os.getloadavg(),
+        "bench_seconds": bench_s,
+        "targets": TARGETS,
+        "skipped_scenes": skipped,
+        "rows": rows,
+    }
+    md = [
+        "Shape completion on executor scenes (procedural test split, true target mask).",
+        "",
+        f"Chamfer: {data['chamfer_definition']}. F@5mm: {data['fscore_definition']}.",
+        "",
+        f"Checkpoints: found {data['checkpoints_found']}, missing {data['checkpoints_missing']};"
+        f" modes {modes}.",
+        "",
+    ]
+    trows = []
+    for lv in levels:
+        for c in cats:
+            sel = [r for r in rows if r["level"] == lv and r["category"] == c]
+            trows.append(
+                {
+                    "level": lv,
+                    "category": c,
+                    "n": len(sel),
+                    "chamfer_mm": data["chamfer_mm"][lv][c],
+                    "F@5mm": data["fscore_5mm"][lv][c],
+                    "partial": data["chamfer_mm_partial_baseline"][lv][c],
+                    "template": data["chamfer_mm_template_baseline"][lv][c],
+                    "mirror_hull": data["chamfer_mm_mirror_hull_baseline"][lv][c],
+                    "success": _mean([float(r["success"]) for r in sel if "mode" in r]),
+                }
+            )
+    md.append(
+        md_table(
+            trows,
+            [
+                "level",
+                "category",
+                "n",
+                "chamfer_mm",
+                "F@5mm",
+                "partial",
+                "template",
+                "mirror_hull",
+                "success",
+            ],
+        )
+    )
+    md += [
+        "",
+        "(partial / template / mirror_hull: Chamfer mm of the baselines; empty: no checkpoint)",
+        "",
+        f"Latency per request (1 item, {a.hypotheses} hypotheses, in-process, torch "
+        f"{a.threads} thread): p50 {lat['p50']:.0f} ms, p99 {lat['p99']:.0f} ms. "
+        f"Per-object cost by batch size: {batch.get('seconds_per_object')} s "
+        f"(ratio 16/1: {ratio}). Load average at the end: {data['loadavg_end']}.",
+    ]
+    out = Path(a.out)
+    write_results("complete", data, "\n".join(md), out)
+    _png(out / "complete.png", examples, levels, cats)
+    log.info("wrote %s", out / "complete.json")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,224 @@
+"""bench pick: the paper's Table 2 in simulation. Pick through the orchestrator on executor
+scenes (normal and hard clutter, and the paper's layouts A and B), with and without completion,
+on the same scenes: success per category and on average.
+
+    python -m benchmarks pick [--trials-per-category 10] [--objects DIR] [--address ORCH
+                               --executor EXEC]
+
+A trial succeeds when the executed grasp holds the PROMPTED object for 5 s after the lift.
+Each scene is built twice from its seed, once per mode, so both modes see the same scene.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from collections import Counter
+
+import grpc
+import numpy as np
+
+from benchmarks.common import md_table, percentiles, write_results
+from orchestrator.clients import make_channel
+from scgrasp.api.v1 import executor_pb2 as epb
+from scgrasp.api.v1 import executor_pb2_grpc, orchestrator_pb2_grpc
+from scgrasp.api.v1 import orchestrator_pb2 as opb
+from scgrasp.objects import CATEGORIES
+
+CLUTTER = {"normal": epb.CLUTTER_NORMAL, "hard": epb.CLUTTER_HARD}
+LAYOUT_OF = {"can": "A", "box": "A", "hammer": "B", "bowl": "B", "apple": "B", "bottle": "B"}
+OUTCOME = {v: k.removeprefix("OUTCOME_").lower() for k, v in epb.AttemptOutcome.items()}
+BASE_SEED = 1_300_000  # the procedural test split
+
+
+def settings_for(category: str, k: int) -> tuple[str, str]:
+    """(layout, clutter) of a category's k-th trial: random normal, random hard, its layout."""
+    return [("random", "normal"), ("random", "hard"), (LAYOUT_OF[category], "normal")][k % 3]
+
+
+def run_trial(
+    ex,
+    orch,
+    category: str,
+    seed: int,
+    layout: str,
+    clutter: str,
+    completion: bool,
+    timeout_s: float,
+) -> dict:
+    req = epb.ResetRequest(seed=seed, layout=layout, clutter=CLUTTER[clutter], depth_noise=True)
+    if layout == "random":
+        req.target_category = category
+    scene = ex.Reset(req, timeout=120).scene
+    cands = [o for o in scene.objects if o.category == category]
+    target = next((o for o in cands if o.is_target), cands[0] if cands else None)
+    row = {
+        "category": category,
+        "seed": seed,
+        "layout": layout,
+        "clutter": clutter,
+        "completion": completion,
+    }
+    if target is None:
+        return {**row, "success": False, "outcome": "no_target_in_scene"}
+    prompt = f"{target.color_name} {target.label}"
+    row.update(prompt=prompt, target=target.id, visible_fraction=target.visible_fraction)
+    t0 = time.perf_counter()
+    mode = opb.COMPLETION_ON if completion else opb.COMPLETION_OFF
+    try:
+        r = orch.Pick(
+            opb.PickRequest(
+                prompt=prompt,
+                category=category,
+                options=opb.PlanOptions(completion=mode, seed=seed),
+            ),
+            timeout=timeout_s,
+        )
+    except grpc.RpcError as e:
+        return {
+            **row,
+            "success": False,
+            "outcome": f"error:{e.code().name}",
+            "detail": e.details(),
+            "wall_s": time.perf_counter() - t0,
+        }
+    tried = [a for a in r.attempts if a.outcome != epb.OUTCOME_SKIPPED]
+    final = tried[-1] if tried else None
+    held = final.held_object_id if final else ""
+    ok = bool(r.success and held == target.id)
+    outcome = OUTCOME[final.outcome] if final else "no_grasp"
+    if r.success and held != target.id:
+        outcome = "wrong_object"
+    return {
+        **row,
+        "success": ok,
+        "outcome": outcome,
+        "detail": final.detail if final else "",
+        "held": held,
+        "attempts": len(tried),
+        "wall_s": time.perf_counter() - t0,
+        "plan_s": r.plan.timings.seconds.get("total", float("nan")),
+        "segmented_category": r.plan.category,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials-per-category", type=int, default=10)
+    ap.add_argument("--categories", default=",".join(CATEGORIES))
+    ap.add_argument("--objects", help="object folder in place of the procedural families")
+    ap.add_argument("--address", help="a running orchestrator (default: embedded stack)")
+    ap.add_argument("--executor", help="its executor")
+    ap.add_argument("--seed", type=int, default=BASE_SEED)
+    ap.add_argument("--timeout", type=float, default=300.0)
+    ap.add_argument("--name", default="pick")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+    categories = [c for c in args.categories.split(",") if c]
+
+    stack = None
+    address, executor = args.address, args.executor
+    if not address:
+        from orchestrator.stack import start_stack
+
+        stack = start_stack(args.objects)
+        address, executor = stack.address, stack.handles["executor"].address
+    ex = executor_pb2_grpc.ExecutorServiceStub(make_channel(executor))
+    orch = orchestrator_pb2_grpc.OrchestratorServiceStub(make_channel(address))
+    rows = []
+    try:
+        total = len(categories) * args.trials_per_category * 2
+        for ci, cat in enumerate(categories):
+            for k in range(args.trials_per_category):
+                seed = args.seed + 1000 * ci + k
+                layout, clutter = settings_for(cat, k)
+                for completion in (True, False):
+                    row = run_trial(ex, orch, cat, seed, layout, clutter, completion, args.timeout)
+                    rows.append(row)
+                    print(
+                        f"[{len(rows)}/{total}] {cat} {layout}/{clutter} seed {seed} "
+                        f"completion={'on' if completion else 'off'}: {row['outcome']}",
+                        flush=True,
+                    )
+    finally:
+        if stack is not None:
+            stack.stop()
+
+    def rate(rs):
+        return float(np.mean([r["success"] for r in rs])) if rs else float("nan")
+
+    per_cat = {
+        c: {
+            "completion": rate([r for r in rows if r["category"] == c and r["completion"]]),
+            "no_completion": rate([r for r in rows if r["category"] == c and not r["completion"]]),
+        }
+        for c in categories
+    }
+    success = {
+        m: float(np.mean([per_cat[c][m] for c in categories]))
+        for m in ("completion", "no_completion")
+    }
+    by_setting = {}
+    for layout, clutter in {(r["layout"], r["clutter"]) for r in rows}:
+        sel = [r for r in rows if (r["layout"], r["clutter"]) == (layout, clutter)]
+        by_setting[f"{layout}/{clutter}"] = {
+            "completion": rate([r for r in sel if r["completion"]]),
+            "no_completion": rate([r for r in sel if not r["completion"]]),
+        }
+    data = {
+        "settings": {
+            "trials_per_category": args.trials_per_category,
+            "base_seed": args.seed,
+            "objects": args.objects or "procedural (test split)",
+            "trial_settings": "k % 3: random/normal, random/hard, paper layout/normal",
+            "success": "the prompted object held 5 s after the lift",
+            "stack": "embedded" if stack else address,
+        },
+        "success_rate": success,
+        "per_category": per_cat,
+        "per_setting": by_setting,
+        "trials_per_category": args.trials_per_category,
+        "outcomes": {
+            m: dict(Counter(r["outcome"] for r in rows if r["completion"] == (m == "on")))
+            for m in ("on", "off")
+        },
+        "plan_s": {
+            m: percentiles(
+                [
+                    r.get("plan_s", np.nan)
+                    for r in rows
+                    if r["completion"] == (m == "on") and "plan_s" in r
+                ]
+            )
+            for m in ("on", "off")
+        },
+        "trials": rows,
+    }
+    table = md_table(
+        [{"category": c, **per_cat[c]} for c in categories] + [{"category": "**mean**", **success}],
+        ["category", "completion", "no_completion"],
+    )
+    md = f"""Pick through the orchestrator (segment -> complete -> grasp -> rank -> execute) on
+simulated scenes, {args.trials_per_category} trials per category and mode, same scenes for both
+modes. Success: the prompted object held 5 s after the lift. Paper (real robot): 80.0% with
+completion, 56.7% without.
+
+{table}
+
+By setting: {by_setting}
+
+Outcomes: {data["outcomes"]}
+
+Command: `python -m benchmarks pick --trials-per-category {args.trials_per_category}`
+"""
+    path = write_results(args.name, data, md)
+    print(
+        f"success completion {success['completion']:.3f} / no completion "
+        f"{success['no_completion']:.3f} -> {path}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

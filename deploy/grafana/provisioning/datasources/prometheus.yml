@@ -1,0 +1,10 @@
+# Grafana datasource: the compose Prometheus (deploy/docker-compose.yml, profile grafana).
+apiVersion: 1
+datasources:
+  - name: Prometheus
+    uid: prometheus
+    type: prometheus
+    access: proxy
+    url: http://prometheus:9090
+    isDefault: true
+    editable: false

@@ -1,0 +1,623 @@
+"""Shape completion of observed partial clouds: the pure core of the complete service (no gRPC).
+
+For a batch of observations of one category (``Observation``: world-frame points of one object,
+the camera pose, the table plane) ``Completer.complete`` does, per item:
+
+1. **Canonicalise** exactly as the training data: the table frame (z along the plane's normal,
+   z = 0 on the plane), then ``data.canonical_from_observation`` (origin at the visible points'
+   footprint centroid, camera on the canonical -x axis). Metric, the category's fixed cube.
+2. **Hypotheses**: ``num_hypotheses`` latents by few-step DDIM of the latent diffusion stage,
+   conditioned on ``cond_points`` observed points; the hypotheses of *all* items go through the
+   denoiser, the VAE decoder and the scoring in one batch. Each item's start noise comes from its
+   own seed, so a result does not depend on what else is in the batch.
+3. **Ranking** against the observation, from direct SDF queries (no grid): the observed points
+   should lie on the surface (``surface_error_m`` = mean |SDF| at up to ``score_points`` observed
+   points) and no surface may lie in the free space between the camera and the observed depth
+   (``free_space_violation`` = fraction of probes ``p - d u`` along each camera ray ``u`` at the
+   ``probe_offsets_m`` in front of observed points ``p`` with SDF < 0).
+   ``score = exp(-(surface_error_m / surface_scale_m + free_space_violation / free_scale))``,
+   in (0, 1], higher is better; the best is chosen.
+4. **Surface**: the chosen hypothesis' SDF on a ``coarse_resolution``^3 grid (33) over the cube,
+   refined ``refine``x (65^3) within 1.5 coarse cells of the surface; scikit-image marching
+   cubes; the largest connected pieces kept; to the world frame.
+5. **Alignment**: Open3D point-to-plane ICP of the observed points onto the camera-facing part of
+   the completed surface (correspondences within ``icp_max_distance_m``); the correction is kept
+   only if it is small (``icp_max_translation_m``, ``icp_max_rotation_deg``) and improves the
+   fit; the mesh moves by its inverse.
+6. **Output**: mesh (world), ``surface_points`` area-weighted samples with outward normals
+   (world), every hypothesis' scores, ``object_to_world`` (= world <- canonical), timings.
+
+If the checkpoint's diffusion stage is untrained (``"diffusion" not in stages_done``), the
+hypotheses come from the stage-1 encoder run on the *partial* cloud instead (one per random
+draw of ``cond_points`` observed points), and ``CompletionResult.metadata["mode"]`` says
+``"encoder_fallback"`` with the reason.
+
+Frames: world (z up, the table plane given by ``Observation.table``), canonical (the model's).
+All lengths metres, all times seconds.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+import trimesh
+
+from scgrasp.types import Plane
+from services.complete.data import canonical_from_observation, sample_surface
+from services.complete.model import CompletionModel, extract_surface
+
+log = logging.getLogger(__name__)
+
+MODE_DIFFUSION = "diffusion"
+MODE_FALLBACK = "encoder_fallback"
+
+
+@dataclass
+class InferenceConfig:
+    """Inference settings. Lengths metres."""
+
+    hypotheses: int = 4
+    max_hypotheses: int = 16
+    ddim_steps: int = 10
+    coarse_resolution: int = 33
+    resolution: int = 65  # final marching-cubes grid (33 refined 2x near the surface)
+    score_points: int = 1024
+    probe_points: int = 256
+    probe_offsets_m: tuple[float, ...] = (0.01, 0.02, 0.04)
+    surface_scale_m: float = 0.003
+    free_scale: float = 0.1
+    surface_samples: int = 2048
+    # test-time refinement of the chosen latent (diffusion mode): Adam on the standardised
+    # latent, loss = mean |SDF| at the observed points + free_weight * mean relu(-SDF) at the
+    # free-space probes + prior * mean squared change of the latent
+    refine_steps: int = 0
+    refine_lr: float = 0.05
+    refine_free_weight: float = 1.0
+    refine_prior: float = 1e-4
+    keep_component_fraction: float = 0.2  # keep pieces with >= this fraction of the largest area
+    icp: bool = True
+    icp_max_distance_m: float = 0.01
+    icp_max_translation_m: float = 0.015  # largest displacement of an observed point
+    icp_max_rotation_deg: float = 20.0
+    icp_iterations: int = 30
+
+
+@dataclass
+class Observation:
+    """One object's observation, world frame.
+
+    Attributes:
+        points: (N, 3) float observed points of the object, metres, world frame.
+        camera_to_world: (4, 4) pose of the (OpenCV) camera that saw them.
+        table: the support plane (its normal is gravity's up); default z = 0, +z up.
+        num_hypotheses: 0 = the config's default.
+        seed: start noise and subsampling of this item.
+    """
+
+    points: np.ndarray
+    camera_to_world: np.ndarray
+    table: Plane = field(default_factory=Plane)
+    num_hypotheses: int = 0
+    seed: int = 0
+
+
+@dataclass
+class HypothesisScore:
+    """Agreement of one hypothesis with the observation (see the module docstring)."""
+
+    surface_error_m: float
+    free_space_violation: float
+    score: float
+    chosen: bool = False
+
+
+@dataclass
+class CompletionResult:
+    """One completed object.
+
+    Attributes:
+        vertices: (V, 3) float32 mesh vertices, metres, world frame (after alignment).
+        faces: (F, 3) int32 triangles, counter-clockwise seen from outside.
+        surface_points: (S, 3) float32 area-weighted surface samples, world frame.
+        surface_normals: (S, 3) float32 outward unit normals of those.
+        hypotheses: scores of every hypothesis, in sampling order; one has ``chosen``.
+        object_to_world: (4, 4) world <- canonical frame the model worked in (before the ICP
+            correction, which is ``metadata["icp_correction"]``, applied in the world frame).
+        timings: seconds per stage (batched stages divided evenly over the items).
+        metadata: ``mode`` (diffusion | encoder_fallback), ``fallback_reason``, ICP details.
+        error: "" on success, else why no mesh came out (the other fields are then empty).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    surface_points: np.ndarray
+    surface_normals: np.ndarray
+    hypotheses: list[HypothesisScore]
+    object_to_world: np.ndarray
+    timings: dict[str, float]
+    metadata: dict = field(default_factory=dict)
+    error: str = ""
+
+
+# --------------------------------------------------------------------------- frames
+
+
+def world_from_table(table: Plane) -> np.ndarray:
+    """(4, 4) world <- table frame: z along the plane's normal, z = 0 on the plane.
+
+    For the default plane (normal +z, offset 0) this is the identity.
+    """
+    n = np.asarray(table.normal, dtype=float)
+    n = n / np.linalg.norm(n)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    ex = ref - n * (ref @ n)
+    ex /= np.linalg.norm(ex)
+    ey = np.cross(n, ex)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = ex, ey, n, n * float(table.offset)
+    return m
+
+
+def transform(m: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """(4, 4) transform applied to (N, 3) points."""
+    return p @ m[:3, :3].T + m[:3, 3]
+
+
+def subsample(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` rows of ``points`` (without replacement when there are enough)."""
+    idx = rng.choice(len(points), size=n, replace=len(points) < n)
+    return points[idx]
+
+
+def free_space_probes(
+    points: np.ndarray, camera: np.ndarray, offsets: tuple[float, ...]
+) -> np.ndarray:
+    """(N * len(offsets), 3) probes ``p - d u``: ``d`` metres in front of each point ``p`` on the
+    camera ray ``u`` (unit, camera -> p). Same frame as the inputs."""
+    u = points - camera
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    return np.concatenate([points - d * u for d in offsets])
+
+
+def keep_large_pieces(mesh: trimesh.Trimesh, fraction: float) -> trimesh.Trimesh:
+    """Drop connected pieces with less than ``fraction`` of the largest piece's area."""
+    parts = mesh.split(only_watertight=False)
+    if len(parts) <= 1:
+        return mesh
+    areas = np.array([p.area for p in parts])
+    keep = [p for p, a in zip(parts, areas, strict=True) if a >= fraction * areas.max()]
+    return trimesh.util.concatenate(keep)
+
+
+def icp_correction(
+    observed: np.ndarray,
+    surface: np.ndarray,
+    normals: np.ndarray,
+    camera: np.ndarray,
+    cfg: InferenceConfig,
+) -> tuple[np.ndarray, dict]:
+    """Small rigid correction aligning the completed surface to the observation (world frame).
+
+    Point-to-plane ICP (Open3D) of ``observed`` (N, 3) onto the camera-facing samples of the
+    completed surface (``surface`` (S, 3), outward ``normals`` (S, 3)). Returns (T (4, 4) to
+    apply to the *completion* (the inverse of the observed -> surface transform), info). T is the
+    identity when the fit does not improve or the correction exceeds the configured bounds.
+    """
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    facing = np.einsum("nd,nd->n", normals, camera - surface) > 0
+    info: dict = {"icp_applied": False}
+    if facing.sum() < 16 or len(observed) < 16:
+        info["icp_reason"] = "too few points"
+        return np.eye(4), info
+    src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(observed.astype(np.float64)))
+    tgt = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(surface[facing].astype(np.float64)))
+    tgt.normals = o3d.utility.Vector3dVector(normals[facing].astype(np.float64))
+    d = cfg.icp_max_distance_m
+    before = reg.evaluate_registration(src, tgt, d, np.eye(4))
+    res = reg.registration_icp(
+        src,
+        tgt,
+        d,
+        np.eye(4),
+        reg.TransformationEstimationPointToPlane(),
+        reg.ICPConvergenceCriteria(max_iteration=cfg.icp_iterations),
+    )
+    t = np.asarray(res.transformation)
+    # how far the correction moves the observed points (a rotation of a round object about its
+    # own axis moves nothing; one about a far pivot does)
+    shift = float(np.linalg.norm(observed @ (t[:3, :3] - np.eye(3)).T + t[:3, 3], axis=1).max())
+    angle = math.degrees(math.acos(np.clip((np.trace(t[:3, :3]) - 1) / 2, -1.0, 1.0)))
+    info.update(
+        icp_fitness_before=float(before.fitness),
+        icp_rmse_before_m=float(before.inlier_rmse),
+        icp_fitness=float(res.fitness),
+        icp_rmse_m=float(res.inlier_rmse),
+        icp_max_displacement_m=shift,
+        icp_rotation_deg=angle,
+    )
+    better = res.fitness > before.fitness or (
+        res.fitness >= before.fitness and res.inlier_rmse < before.inlier_rmse
+    )
+    if shift > cfg.icp_max_translation_m or angle > cfg.icp_max_rotation_deg:
+        info["icp_reason"] = "correction too large"
+        return np.eye(4), info
+    if not better:
+        info["icp_reason"] = "no improvement"
+        return np.eye(4), info
+    info["icp_applied"] = True
+    return np.linalg.inv(t), info
+
+
+@torch.no_grad()
+def batched_sdf(
+    model: CompletionModel,
+    planes: torch.Tensor,
+    g: torch.Tensor,
+    q: torch.Tensor,
+    max_queries: int = 16384,
+) -> torch.Tensor:
+    """SDF (K, M) metres of K shapes at (K, M, 3) canonical query points, in decoder calls of at
+    most ``max_queries`` points in all (groups of shapes, or slices of one shape's queries), so
+    the activations stay cache-sized whatever the batch."""
+    k, m = q.shape[:2]
+    out = q.new_empty(k, m)
+    if m == 0:
+        return out
+    if m >= max_queries:
+        for i in range(k):
+            for j in range(0, m, max_queries):
+                out[i : i + 1, j : j + max_queries] = model.sdf(
+                    planes[i : i + 1], g[i : i + 1], q[i : i + 1, j : j + max_queries]
+                )
+        return out
+    step = max(1, max_queries // m)
+    for i in range(0, k, step):
+        out[i : i + step] = model.sdf(planes[i : i + step], g[i : i + step], q[i : i + step])
+    return out
+
+
+def grid_levels(resolution: int, coarsest: int = 17) -> list[int]:
+    """Grid sizes doubling from ``coarsest`` until >= ``resolution``: 65 -> [17, 33, 65]."""
+    levels = [coarsest]
+    while levels[-1] < resolution:
+        levels.append((levels[-1] - 1) * 2 + 1)
+    return levels
+
+
+@torch.no_grad()
+def multilevel_sdf_grids(
+    model: CompletionModel,
+    planes: torch.Tensor,
+    g: torch.Tensor,
+    levels: list[int],
+    bands: tuple[float, ...] = (1.75, 1.5),
+    chunk: int = 16384,
+) -> tuple[np.ndarray, np.ndarray, float, list[int]]:
+    """SDF of K shapes on a ``levels[-1]``^3 grid over the cube, evaluated coarse to fine.
+
+    Level 0 is evaluated everywhere; each next level (twice as fine, grid points aligned) only
+    where the trilinear upsampling of the previous level is within ``band`` (of that level's
+    spacing) of the surface, the rest keeps the upsampled values. All shapes' queries of a level
+    go through the decoder together (padded). Like ``model.sdf_grid``, which this generalises to
+    several levels and shapes.
+
+    Args:
+        planes, g: (K, 3, C, R, R) triplanes and (K, G) codes.
+        levels: grid points per axis, e.g. [17, 33, 65].
+        bands: band per refinement step in cells of the coarser level (last value repeats).
+    Returns:
+        (grids (K, n, n, n) float32 SDF metres indexed [k, ix, iy, iz], origin (3,) metres of
+        grid point [0, 0, 0] in the canonical frame, spacing metres, decoder queries per level).
+    """
+    h = model.cfg.cube_half
+    c = model.cube_center
+    k = planes.shape[0]
+
+    def run(q: torch.Tensor) -> torch.Tensor:  # (K, M, 3) -> (K, M)
+        return batched_sdf(model, planes, g, q, chunk)
+
+    n0 = levels[0]
+    lin = torch.linspace(-h, h, n0)
+    pts = torch.stack(torch.meshgrid(lin, lin, lin, indexing="ij"), -1).reshape(-1, 3) + c
+    grids = run(pts.expand(k, -1, -1)).view(k, n0, n0, n0)
+    counts = [k * n0**3]
+    for li, n in enumerate(levels[1:]):
+        prev_spacing = 2 * h / (grids.shape[-1] - 1)
+        fine = F.interpolate(grids[:, None], size=(n,) * 3, mode="trilinear", align_corners=True)
+        fine = fine[:, 0]
+        near = fine.abs() < bands[min(li, len(bands) - 1)] * prev_spacing
+        per = near.flatten(1).sum(1)
+        m = int(per.max())
+        counts.append(int(per.sum()))
+        if m:
+            lin = torch.linspace(-h, h, n)
+            q = torch.zeros(k, m, 3)
+            for i in range(k):
+                idx = near[i].nonzero()
+                q[i, : len(idx)] = torch.stack([lin[idx[:, 0]], lin[idx[:, 1]], lin[idx[:, 2]]], -1)
+            vals = run(q + c)
+            for i in range(k):
+                fine[i][near[i]] = vals[i, : int(per[i])]
+        grids = fine
+    spacing = 2 * h / (levels[-1] - 1)
+    return grids.numpy(), c.numpy() - h, spacing, counts
+
+
+# --------------------------------------------------------------------------- the core
+
+
+@dataclass
+class _Item:
+    obs: Observation
+    hyps: int
+    world_from_canonical: np.ndarray
+    partial: np.ndarray  # (N, 3) canonical, all observed points
+    cond: np.ndarray  # (cond_points, 3) canonical
+    camera: np.ndarray  # (3,) canonical camera position
+    rng: np.random.Generator
+    queries: np.ndarray | None = None  # (Q, 3) canonical: scoring points, then probes
+    n_surface: int = 0  # how many of ``queries`` are observed points
+
+
+class Completer:
+    """Completion of one category's observations with one ``CompletionModel``.
+
+    Thread-safe for concurrent calls (inference only, no state changes after construction).
+    """
+
+    def __init__(
+        self, model: CompletionModel, metadata: dict, config: InferenceConfig | None = None
+    ):
+        self.model = model.eval()
+        self.metadata = metadata
+        self.config = config or InferenceConfig()
+        done = list(metadata.get("stages_done", []))
+        self.mode = MODE_DIFFUSION if "diffusion" in done else MODE_FALLBACK
+        self.fallback_reason = (
+            ""
+            if self.mode == MODE_DIFFUSION
+            else f"diffusion stage not trained (stages_done={done}): stage-1 encoder on the "
+            f"partial cloud (trained on {metadata.get('train_config', {}).get('sdf_input', '?')}"
+            " clouds)"
+        )
+        self.category = model.cfg.category
+
+    # ---------------------------------------------------------------- steps
+
+    def _prepare(self, obs: Observation) -> _Item:
+        cfg = self.config
+        hyps = obs.num_hypotheses or cfg.hypotheses
+        if not 1 <= hyps <= cfg.max_hypotheses:
+            raise ValueError(f"num_hypotheses must be in [1, {cfg.max_hypotheses}], got {hyps}")
+        w_t = world_from_table(obs.table)
+        t_w = np.linalg.inv(w_t)
+        pts_t = transform(t_w, np.asarray(obs.points, dtype=float))
+        cam_t = transform(t_w, np.asarray(obs.camera_to_world, dtype=float)[None, :3, 3])[0]
+        t_can = canonical_from_observation(pts_t, cam_t)
+        w_can = w_t @ t_can
+        can_w = np.linalg.inv(w_can)
+        partial = transform(can_w, np.asarray(obs.points, dtype=float))
+        camera = transform(can_w, np.asarray(obs.camera_to_world, dtype=float)[None, :3, 3])[0]
+        rng = np.random.default_rng([int(obs.seed) & 0xFFFFFFFF, 7])
+        cond = subsample(partial, self.model.cfg.cond_points, rng)
+        return _Item(obs, hyps, w_can, partial, cond, camera, rng)
+
+    def _hypotheses(
+        self, items: list[_Item]
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Planes (M, 3, C, R, R), codes (M, G) and raw latents (M, D) (None in the fallback)
+        of all hypotheses of all items, M = sum H."""
+        m = self.model
+        if self.mode == MODE_DIFFUSION:
+            cond_pts = torch.as_tensor(np.stack([it.cond for it in items]), dtype=torch.float32)
+            tokens = m.diffusion.cond(m.normalise(cond_pts))
+            reps = torch.tensor([it.hyps for it in items])
+            tokens = tokens.repeat_interleave(reps, 0)
+            noise = torch.cat(
+                [
+                    torch.randn(
+                        it.hyps,
+                        m.cfg.latent_dim,
+                        generator=torch.Generator().manual_seed(int(it.obs.seed) & (2**63 - 1)),
+                    )
+                    for it in items
+                ]
+            )
+            z = m.diffusion.ddim(tokens, noise, self.config.ddim_steps)
+            return (*m.vae.decode(z), z)
+        # fallback: the encoder on H random draws of the partial cloud per item
+        clouds = []
+        for it in items:
+            clouds.append(it.cond)
+            clouds.extend(
+                subsample(it.partial, m.cfg.cond_points, it.rng) for _ in range(it.hyps - 1)
+            )
+        return (*m.encode(torch.as_tensor(np.stack(clouds), dtype=torch.float32)), None)
+
+    def _score(
+        self, items: list[_Item], planes: torch.Tensor, g: torch.Tensor
+    ) -> list[list[HypothesisScore]]:
+        cfg = self.config
+        queries, n_surf = [], []
+        for it in items:
+            s = subsample(it.partial, min(cfg.score_points, len(it.partial)), it.rng)
+            p = subsample(it.partial, min(cfg.probe_points, len(it.partial)), it.rng)
+            probes = free_space_probes(p, it.camera, cfg.probe_offsets_m)
+            q = np.concatenate([s, probes])
+            it.queries, it.n_surface = q, len(s)
+            queries.extend([q] * it.hyps)
+            n_surf.append(len(s))
+        width = max(len(q) for q in queries)
+        pad = np.zeros((len(queries), width, 3))
+        for i, q in enumerate(queries):
+            pad[i, : len(q)] = q
+        sdf = batched_sdf(self.model, planes, g, torch.as_tensor(pad, dtype=torch.float32))
+        sdf = sdf.numpy()
+        out, row = [], 0
+        for it, ns in zip(items, n_surf, strict=True):
+            nq = ns + min(cfg.probe_points, len(it.partial)) * len(cfg.probe_offsets_m)
+            scores = []
+            for _ in range(it.hyps):
+                s = sdf[row, :nq]
+                err = float(np.abs(s[:ns]).mean())
+                viol = float((s[ns:] < 0).mean())
+                sc = math.exp(-(err / cfg.surface_scale_m + viol / cfg.free_scale))
+                scores.append(HypothesisScore(err, viol, sc))
+                row += 1
+            best = int(np.argmax([h.score for h in scores]))
+            scores[best].chosen = True
+            out.append(scores)
+        return out
+
+    def _refine(self, items: list[_Item], z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Fit the chosen latents (K, D) to their observations (see ``InferenceConfig``).
+
+        Returns the refined (planes, codes). Gradients flow to the latent only.
+        """
+        cfg, m = self.config, self.model
+        d = m.diffusion
+        width = max(len(it.queries) for it in items)
+        q = torch.zeros(len(items), width, 3)
+        on = torch.zeros(len(items), width)
+        free = torch.zeros(len(items), width)
+        for i, it in enumerate(items):
+            q[i, : len(it.queries)] = torch.as_tensor(it.queries, dtype=torch.float32)
+            on[i, : it.n_surface] = 1.0
+            free[i, it.n_surface : len(it.queries)] = 1.0
+        x0 = ((z - d.latent_mean) / d.latent_std).detach()
+        x = x0.clone().requires_grad_(True)
+        opt = torch.optim.Adam([x], lr=cfg.refine_lr)
+        with torch.enable_grad():
+            for _ in range(cfg.refine_steps):
+                planes, g = m.vae.decode(x * d.latent_std + d.latent_mean)
+                sdf = m.sdf(planes, g, q)
+                loss = (
+                    (sdf.abs() * on).sum(1) / on.sum(1)
+                    + cfg.refine_free_weight
+                    * (F.relu(-sdf) * free).sum(1)
+                    / free.sum(1).clamp_min(1.0)
+                    + cfg.refine_prior * (x - x0).pow(2).mean(1)
+                ).sum()
+                x.grad = torch.autograd.grad(loss, [x])[0]
+                opt.step()
+        return m.vae.decode(x.detach() * d.latent_std + d.latent_mean)
+
+    def _mesh(self, it: _Item, grid: np.ndarray, origin: np.ndarray, spacing: float, timings: dict):
+        """Marching cubes, world frame, ICP alignment, surface samples -> result (or an error)."""
+        cfg = self.config
+        t1 = time.perf_counter()
+        verts, faces = extract_surface(grid, origin, spacing)
+        if len(faces) == 0:
+            return "no surface: the SDF does not change sign in the cube"
+        mesh = trimesh.Trimesh(transform(it.world_from_canonical, verts), faces, process=True)
+        mesh = keep_large_pieces(mesh, cfg.keep_component_fraction)
+        if mesh.volume < 0:
+            mesh.invert()
+        t2 = time.perf_counter()
+        cam_w = np.asarray(it.obs.camera_to_world, dtype=float)[:3, 3]
+        obs_w = np.asarray(it.obs.points, dtype=float)
+        meta: dict = {}
+        if cfg.icp:
+            pts, nrm = sample_surface(mesh, cfg.surface_samples, it.rng)
+            corr, meta = icp_correction(
+                subsample(obs_w, min(len(obs_w), 2048), it.rng), pts, nrm, cam_w, cfg
+            )
+            if meta["icp_applied"]:
+                mesh.apply_transform(corr)
+            meta["icp_correction"] = corr.tolist()
+        t3 = time.perf_counter()
+        pts, nrm = sample_surface(mesh, cfg.surface_samples, it.rng)
+        timings.update(marching_cubes=t2 - t1, align=t3 - t2, surface=time.perf_counter() - t3)
+        return CompletionResult(
+            vertices=np.asarray(mesh.vertices, dtype=np.float32),
+            faces=np.asarray(mesh.faces, dtype=np.int32),
+            surface_points=pts.astype(np.float32),
+            surface_normals=nrm.astype(np.float32),
+            hypotheses=[],
+            object_to_world=it.world_from_canonical,
+            timings=timings,
+            metadata=meta,
+        )
+
+    # ---------------------------------------------------------------- entry point
+
+    @torch.no_grad()
+    def complete(
+        self, observations: list[Observation], resolution: int = 0
+    ) -> list[CompletionResult]:
+        """Complete a batch of observations of this category (one result per item, in order).
+
+        All hypotheses of all items are sampled, decoded and scored in one batch; each chosen
+        hypothesis is then meshed on its own. ``resolution``: final marching-cubes grid points
+        per axis (0 = ``config.resolution``; 65 = 33^3 refined 2x near the surface).
+        Raises ``ValueError`` on an unusable item (callers validate first).
+        """
+        if not observations:
+            return []
+        t0 = time.perf_counter()
+        items = [self._prepare(o) for o in observations]
+        t1 = time.perf_counter()
+        planes, g, z = self._hypotheses(items)
+        t2 = time.perf_counter()
+        scores = self._score(items, planes, g)
+        t3 = time.perf_counter()
+        n = len(items)
+        shared = {
+            "canonicalise": (t1 - t0) / n,
+            "hypotheses": (t2 - t1) / n,
+            "rank": (t3 - t2) / n,
+        }
+        chosen, row = [], 0
+        for it, sc in zip(items, scores, strict=True):
+            chosen.append(row + next(i for i, h in enumerate(sc) if h.chosen))
+            row += it.hyps
+        sel = torch.tensor(chosen)
+        planes, g = planes[sel], g[sel]
+        refined = z is not None and self.config.refine_steps > 0
+        if refined:
+            planes, g = self._refine(items, z[sel])
+        t_ref = time.perf_counter()
+        shared["refine"] = (t_ref - t3) / n
+        levels = grid_levels(resolution or self.config.resolution)
+        grids, origin, spacing, counts = multilevel_sdf_grids(self.model, planes, g, levels)
+        t4 = time.perf_counter()
+        shared["grid"] = (t4 - t_ref) / n
+        results = []
+        for i, (it, sc) in enumerate(zip(items, scores, strict=True)):
+            timings = dict(shared)
+            t5 = time.perf_counter()
+            out = self._mesh(it, grids[i], origin, spacing, timings)
+            if isinstance(out, str):
+                out = CompletionResult(
+                    np.zeros((0, 3), np.float32),
+                    np.zeros((0, 3), np.int32),
+                    np.zeros((0, 3), np.float32),
+                    np.zeros((0, 3), np.float32),
+                    [],
+                    it.world_from_canonical,
+                    timings,
+                    error=out,
+                )
+            out.hypotheses = sc
+            out.metadata.update(
+                mode=self.mode,
+                hypotheses=it.hyps,
+                grid_levels=levels,
+                grid_queries=counts,
+                refine_steps=self.config.refine_steps if refined else 0,
+            )
+            if self.fallback_reason:
+                out.metadata["fallback_reason"] = self.fallback_reason
+            out.timings["mesh_total"] = time.perf_counter() - t5
+            out.timings["total"] = sum(shared.values()) + out.timings["mesh_total"]
+            results.append(out)
+        log.debug("completed %d %s items in %.3fs", n, self.category, time.perf_counter() - t0)
+        return results

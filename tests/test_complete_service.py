@@ -1,0 +1,238 @@
+"""The complete service as a real gRPC server on port 0: committed checkpoints complete a fixed
+held-out view within a Chamfer bound; bad inputs, unknown categories, batching, the fallback."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import grpc
+import numpy as np
+import pytest
+import torch
+import trimesh
+from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+from scgrasp import convert
+from scgrasp.api.v1 import complete_pb2 as pb
+from scgrasp.api.v1 import complete_pb2_grpc, types_pb2
+from scgrasp.geometry import look_at
+from scgrasp.server.runner import channel_options
+from scgrasp.types import Camera, CameraIntrinsics, PointCloud
+from services.complete import data
+from services.complete.model import CompletionModel, ModelConfig, save_checkpoint
+from services.complete.registry import DEFAULT_CHECKPOINTS
+from services.complete.server import CompleteConfig, start
+from services.complete.servicer import SERVICE_NAME
+
+OPTS = channel_options(64 * 1024 * 1024)
+CATEGORIES = ("apple", "bottle", "bowl", "box", "can", "hammer")
+#: The fixed held-out view: test-split shape 0 of the data pipeline with this seed, view 0.
+VIEW_SEED = 1_000_000
+#: Chamfer bounds (mm; 16,384 surface points each side, the benchmark's definition) for the
+#: fixed view, set from what each committed checkpoint achieved there plus a margin (see
+#: services/complete/README.md). A category not listed (no measured checkpoint yet) must stay
+#: within ``UNMEASURED_FACTOR`` x the Chamfer of the partial cloud itself.
+CHAMFER_BOUND_MM: dict[str, float] = {
+    # apple.pt of 11:49 (12-min run, all stages): 4.53 mm at seed 0 (seeds 1-5: 4.1-5.2 mm);
+    # the partial cloud alone: 8.73 mm
+    "apple": 6.5,
+    # bottle.pt of 12:06 (12-min run; its own val Chamfer after diffusion: 17 mm): 20.5 mm at
+    # seed 0 (seeds 0-5: 13.8-23.0 mm), WORSE than the partial cloud (10.1 mm): a regression
+    # guard for this weak checkpoint only; tighten it when a longer run replaces the file
+    "bottle": 27.0,
+}
+UNMEASURED_FACTOR = 1.5
+POINTS = 16384
+
+
+def _chamfer_mm(a: np.ndarray, b: np.ndarray) -> float:
+    from scipy.spatial import cKDTree
+
+    return float(500.0 * (cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean()))
+
+
+def _camera_pb(camera_to_world: np.ndarray) -> types_pb2.Camera:
+    return convert.to_camera(Camera(CameraIntrinsics(), camera_to_world))
+
+
+def _item(points: np.ndarray, camera_to_world: np.ndarray, seed: int = 0, **kw) -> pb.CompleteItem:
+    return pb.CompleteItem(
+        partial=convert.to_cloud(PointCloud(points.astype(np.float32))),
+        camera=_camera_pb(camera_to_world),
+        seed=seed,
+        **kw,
+    )
+
+
+def _sphere_view(n: int = 600, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Visible points of a 4 cm ball on the table at (0.5, 0, 0.04) and a camera pose."""
+    rng = np.random.default_rng(seed)
+    cam = look_at(np.array([0.0, 0.0, 0.45]), np.array([0.5, 0.0, 0.04]))
+    d = rng.normal(size=(4 * n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    p = np.array([0.5, 0.0, 0.04]) + 0.04 * d
+    p = p[np.einsum("nd,nd->n", d, cam[:3, 3] - p) > 0][:n]
+    return p, cam
+
+
+def _code(call, request):
+    with pytest.raises(grpc.RpcError) as e:
+        call(request, timeout=60)
+    return e.value.code(), e.value.details()
+
+
+@pytest.fixture(scope="module")
+def random_server(tmp_path_factory):
+    """A server over two untrained checkpoints: bottle (all stages marked done), can (stage 1
+    only, so the encoder fallback)."""
+    folder = tmp_path_factory.mktemp("ckpt")
+    for cat, done in (("bottle", ["sdf", "vae", "diffusion"]), ("can", ["sdf"])):
+        cube = data.Cube.for_category(cat)
+        torch.manual_seed(0)
+        model = CompletionModel(
+            ModelConfig(category=cat, cube_half=cube.half, cube_center=cube.center)
+        )
+        save_checkpoint(folder / f"{cat}.pt", model, {"category": cat, "stages_done": done})
+    (folder / "bottle.state.pt").write_bytes(b"not a checkpoint")  # ignored
+    handle = start(CompleteConfig(checkpoints=folder))
+    channel = grpc.insecure_channel(handle.address, options=OPTS)
+    yield complete_pb2_grpc.CompleteServiceStub(channel), channel
+    channel.close()
+    handle.stop(0)
+
+
+def test_health_serving_and_list(random_server):
+    stub, channel = random_server
+    h = health_pb2_grpc.HealthStub(channel)
+    assert (
+        h.Check(health_pb2.HealthCheckRequest(service=SERVICE_NAME)).status
+        == health_pb2.HealthCheckResponse.SERVING
+    )
+    cats = {c.category: c for c in stub.ListCategories(pb.ListCategoriesRequest()).categories}
+    assert set(cats) == {"bottle", "can"}
+    assert cats["bottle"].metadata["mode"] == "diffusion"
+    assert cats["can"].metadata["mode"] == "encoder_fallback"
+    assert cats["bottle"].checkpoint.endswith("bottle.pt")
+
+
+def test_batch_matches_single_and_fallback_is_reported(random_server):
+    stub, _ = random_server
+    (pa, cam), (pb_, _) = _sphere_view(seed=1), _sphere_view(seed=2)
+    items = [_item(pa, cam, seed=5), _item(pb_, cam, seed=6, num_hypotheses=3)]
+    resp, call = stub.Complete.with_call(pb.CompleteRequest(category="bottle", items=items))
+    assert dict(call.trailing_metadata())["scgrasp-complete-mode"] == "diffusion"
+    assert [len(r.hypotheses) for r in resp.results] == [4, 3]
+    for r in resp.results:
+        assert sum(h.chosen for h in r.hypotheses) == 1
+        assert "total" in r.timings.seconds
+    alone = stub.Complete(pb.CompleteRequest(category="bottle", items=[items[1]])).results[0]
+    np.testing.assert_allclose(
+        [h.surface_error_m for h in alone.hypotheses],
+        [h.surface_error_m for h in resp.results[1].hypotheses],
+        rtol=1e-4,
+        atol=1e-6,
+    )
+    _, call = stub.Complete.with_call(pb.CompleteRequest(category="can", items=items[:1]))
+    assert dict(call.trailing_metadata())["scgrasp-complete-mode"] == "encoder_fallback"
+
+
+def _bad_requests():
+    p, cam = _sphere_view()
+    few = _item(p[:31], cam)
+    nan = p.copy()
+    nan[3, 1] = np.nan
+    huge = _item(p, cam)
+    huge.partial.points.shape[:] = [10_000_000, 3]  # declared size; rejected before decoding
+    no_cam = pb.CompleteItem(partial=convert.to_cloud(PointCloud(p.astype(np.float32))))
+    return {
+        "31 points": (few, "items[0].partial.points"),
+        "NaN": (_item(nan, cam), "items[0].partial.points"),
+        "10M points": (huge, "items[0].partial.points"),
+        "no camera": (no_cam, "items[0].camera"),
+        "hypotheses": (_item(p, cam, num_hypotheses=99), "items[0].num_hypotheses"),
+    }
+
+
+@pytest.mark.parametrize("case", list(_bad_requests()))
+def test_bad_inputs_are_invalid_argument(random_server, case):
+    stub, _ = random_server
+    item, field = _bad_requests()[case]
+    code, details = _code(stub.Complete, pb.CompleteRequest(category="bottle", items=[item]))
+    assert code == grpc.StatusCode.INVALID_ARGUMENT
+    assert details.startswith(field), details
+
+
+def test_request_level_errors_and_still_serving(random_server):
+    stub, channel = random_server
+    p, cam = _sphere_view()
+    code, details = _code(
+        stub.Complete, pb.CompleteRequest(category="teapot", items=[_item(p, cam)])
+    )
+    assert code == grpc.StatusCode.NOT_FOUND
+    assert "bottle" in details and "can" in details and "teapot" in details
+    code, _ = _code(stub.Complete, pb.CompleteRequest(category="bottle"))
+    assert code == grpc.StatusCode.INVALID_ARGUMENT
+    code, details = _code(
+        stub.Complete, pb.CompleteRequest(category="bottle", items=[_item(p, cam)], resolution=9)
+    )
+    assert code == grpc.StatusCode.INVALID_ARGUMENT and details.startswith("resolution")
+    h = health_pb2_grpc.HealthStub(channel)
+    assert h.Check(health_pb2.HealthCheckRequest()).status == health_pb2.HealthCheckResponse.SERVING
+    assert len(stub.Complete(pb.CompleteRequest(category="bottle", items=[_item(p, cam)])).results)
+
+
+# --------------------------------------------------------------------------- real checkpoints
+
+
+def fixed_view(category: str) -> tuple[np.ndarray, np.ndarray, trimesh.Trimesh]:
+    """(world points (N, 3), camera_to_world (4, 4), world ground-truth mesh) of the fixed
+    held-out view, made with the data pipeline (test split, ``VIEW_SEED``)."""
+    src = data.shape_source(category, None, "test")
+    shape = src(0, np.random.default_rng([VIEW_SEED, 0, 0]))
+    rng = np.random.default_rng([VIEW_SEED, 0, 1])
+    cfg = data.DataConfig()
+    poses = data.resting_poses(shape.mesh, cfg.drops, rng, cfg.cluster_angle_deg)
+    v = data.simulate_view(shape, poses, cfg, data.Cube.for_category(category), rng)
+    m = v.world_from_canonical
+    pts = v.partial_points.astype(float) @ m[:3, :3].T + m[:3, 3]
+    gt = shape.mesh.copy()
+    gt.apply_transform(v.world_from_object)
+    return pts, v.world_from_camera, gt
+
+
+@pytest.fixture(scope="module")
+def real_server():
+    handle = start(CompleteConfig(checkpoints=DEFAULT_CHECKPOINTS))
+    channel = grpc.insecure_channel(handle.address, options=OPTS)
+    yield complete_pb2_grpc.CompleteServiceStub(channel)
+    channel.close()
+    handle.stop(0)
+
+
+@pytest.mark.parametrize("category", CATEGORIES)
+def test_checkpoint_completes_fixed_view(real_server, category):
+    path = Path(DEFAULT_CHECKPOINTS) / f"{category}.pt"
+    if not path.exists():
+        pytest.skip(f"no checkpoint {path}")
+    meta = torch.load(path, map_location="cpu", weights_only=True, mmap=True)["metadata"]
+    done = meta.get("stages_done", [])
+    if "diffusion" not in done and meta.get("train_config", {}).get("sdf_input") != "partial":
+        pytest.skip(f"{path}: stages {done}, no diffusion stage yet (still training?)")
+    pts, cam, gt = fixed_view(category)
+    resp = real_server.Complete(
+        pb.CompleteRequest(category=category, items=[_item(pts, cam, seed=0)]), timeout=120
+    )
+    r = resp.results[0]
+    assert not r.HasField("error"), r.error.message
+    mesh = convert.from_mesh(r.mesh, "mesh")
+    surf = convert.from_cloud(r.surface, "surface")
+    assert surf.normals is not None and len(surf.points) == 2048
+    rng = np.random.default_rng(0)
+    gt_pts = data.sample_surface(gt, POINTS, rng)[0]
+    pred = data.sample_surface(trimesh.Trimesh(mesh.vertices, mesh.faces), POINTS, rng)[0]
+    cd = _chamfer_mm(pred, gt_pts)
+    partial = _chamfer_mm(pts, gt_pts)
+    bound = CHAMFER_BOUND_MM.get(category, UNMEASURED_FACTOR * partial)
+    assert cd <= bound, (
+        f"{category}: Chamfer {cd:.2f} mm > bound {bound:.2f} mm (partial cloud {partial:.2f} mm)"
+    )

@@ -1,0 +1,137 @@
+"""The whole stack on loopback as real servers: one Pick end to end, batching under concurrent
+load, deadlines, cancellation, bad input, and a downstream service that stops and comes back."""
+
+import threading
+import time
+import urllib.request
+
+import grpc
+import pytest
+
+from orchestrator.clients import make_channel
+from orchestrator.config import StageBatching
+from orchestrator.stack import start_stack
+from scgrasp.api.v1 import executor_pb2 as epb
+from scgrasp.api.v1 import executor_pb2_grpc, orchestrator_pb2_grpc
+from scgrasp.api.v1 import orchestrator_pb2 as opb
+from scgrasp.server import ServerConfig
+
+pytestmark = pytest.mark.slow
+PROMPT = "green apple"  # layout B, seed 5, normal clutter (the apple checkpoint is committed)
+
+
+@pytest.fixture(scope="module")
+def stack():
+    wide = StageBatching(max_batch_size=8, max_delay_ms=150.0)
+    s = start_stack(metrics=True, batching={"segment": wide, "complete": wide, "grasp": wide})
+    ex = executor_pb2_grpc.ExecutorServiceStub(make_channel(s.handles["executor"].address))
+    ex.Reset(epb.ResetRequest(seed=5, layout="B", clutter=epb.CLUTTER_NORMAL), timeout=120)
+    frame = ex.Capture(epb.CaptureRequest(), timeout=30).frame
+    orch = orchestrator_pb2_grpc.OrchestratorServiceStub(make_channel(s.address))
+    yield s, ex, orch, frame
+    s.stop()
+
+
+def _plan(frame, completion=opb.COMPLETION_OFF, prompt=PROMPT):
+    return opb.PlanRequest(
+        frame=frame, prompt=prompt, options=opb.PlanOptions(completion=completion)
+    )
+
+
+def test_plan_with_completion_returns_mesh_and_ranked_grasps(stack):
+    _, _, orch, frame = stack
+    r = orch.PlanGrasps(_plan(frame, opb.COMPLETION_ON), timeout=120)
+    assert r.category == "apple"
+    assert r.completed.faces.shape and r.completed.faces.shape[0] > 100
+    assert 1 <= len(r.grasps) <= 5 and len(r.in_cone) == len(r.grasps)
+    # the paper's ranking: in-cone grasps first
+    assert list(r.in_cone) == sorted(r.in_cone, reverse=True)
+    for key in ("segment", "complete", "grasp", "rank", "total"):
+        assert key in r.timings.seconds
+
+
+def test_concurrent_requests_form_batches(stack):
+    s, _, orch, frame = stack
+    errors = []
+
+    def call():
+        try:
+            orch.PlanGrasps(_plan(frame), timeout=120)
+        except grpc.RpcError as e:
+            errors.append(e.code())
+
+    threads = [threading.Thread(target=call) for _ in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
+    port = s.handles["orchestrator"].metrics_port
+    text = urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics").read().decode()
+    line = next(
+        x
+        for x in text.splitlines()
+        if x.startswith('scgrasp_stage_batch_size_bucket{category="",le="1.0",stage="segment"}')
+    )
+    count = next(
+        x
+        for x in text.splitlines()
+        if x.startswith('scgrasp_stage_batch_size_count{category="",stage="segment"}')
+    )
+    singles, batches = float(line.split()[-1]), float(count.split()[-1])
+    assert batches > singles, "no segment batch larger than one formed under concurrent load"
+    assert "grpc_server_handled_total" in text
+
+
+def test_pick_end_to_end(stack):
+    _, ex, orch, _ = stack
+    ex.Reset(epb.ResetRequest(seed=5, layout="B", clutter=epb.CLUTTER_NORMAL), timeout=120)
+    r = orch.Pick(opb.PickRequest(prompt=PROMPT), timeout=300)
+    assert r.success, [(a.outcome, a.detail) for a in r.attempts]
+    held = next(a.held_object_id for a in r.attempts if a.outcome == epb.OUTCOME_SUCCESS)
+    scene = ex.GetGroundTruth(epb.GroundTruthRequest(), timeout=30).scene
+    assert next(o for o in scene.objects if o.id == held).category == "apple"
+
+
+def test_bad_input_and_deadlines(stack):
+    _, _, orch, frame = stack
+    with pytest.raises(grpc.RpcError) as e:
+        orch.PlanGrasps(_plan(frame, prompt="  "), timeout=10)
+    assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT and "prompt" in e.value.details()
+    req = _plan(frame)
+    req.category = "chair"
+    with pytest.raises(grpc.RpcError) as e:
+        orch.PlanGrasps(req, timeout=10)
+    assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT and "category" in e.value.details()
+    with pytest.raises(grpc.RpcError) as e:
+        orch.PlanGrasps(_plan(frame), timeout=0.05)
+    assert e.value.code() == grpc.StatusCode.DEADLINE_EXCEEDED
+    # a cancelled call does not hurt the server
+    fut = orch.PlanGrasps.future(_plan(frame), timeout=60)
+    fut.cancel()
+    assert len(orch.PlanGrasps(_plan(frame), timeout=120).grasps) >= 1
+
+
+def test_downstream_stopped_is_unavailable_and_recovers(stack):
+    s, _, orch, frame = stack
+    from services.grasp.server import GraspConfig
+    from services.grasp.server import start as start_grasp
+
+    port = s.handles["grasp"].port
+    s.handles["grasp"].stop(0)
+    with pytest.raises(grpc.RpcError) as e:
+        orch.PlanGrasps(_plan(frame), timeout=60)
+    assert e.value.code() == grpc.StatusCode.UNAVAILABLE
+    assert "grasp service" in e.value.details()
+    s.handles["grasp"] = start_grasp(
+        GraspConfig(server=ServerConfig(port=port)), block_until_ready=True
+    )
+    deadline = time.monotonic() + 30
+    while True:
+        try:
+            assert len(orch.PlanGrasps(_plan(frame), timeout=60).grasps) >= 1
+            break
+        except grpc.RpcError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.5)
