@@ -26,11 +26,11 @@ from scgrasp.api.v1 import grasp_pb2 as gpb
 from scgrasp.api.v1 import grasp_pb2_grpc
 from scgrasp.errors import ScgraspError
 from scgrasp.objects import CATEGORIES
+from scgrasp.ranking import in_cone, rank_grasps
 from scgrasp.server.runner import channel_options
 from scgrasp.types import Plane, PointCloud
 from services.executor.config import ExecutorConfig
 from services.executor.core import Executor
-from services.grasp.ranking import in_cone, rank_grasps
 from services.grasp.server import GraspConfig, start
 from services.grasp.train_scorer import observe
 

@@ -11,9 +11,9 @@ from scgrasp import convert
 from scgrasp.api.v1 import grasp_pb2 as pb
 from scgrasp.api.v1 import grasp_pb2_grpc
 from scgrasp.grippers import GRIPPERS
+from scgrasp.ranking import in_cone, rank_grasps, rank_indices
 from scgrasp.types import Grasp, Plane, PointCloud
 from services.grasp.collision import CollisionParams, frame_coords, hits_gripper
-from services.grasp.ranking import in_cone, rank_grasps, rank_indices
 from services.grasp.server import GRASP_MAX_MESSAGE_BYTES, GraspConfig, start
 from services.grasp.servicer import SERVICE_NAME
 

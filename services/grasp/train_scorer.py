@@ -103,10 +103,10 @@ def collect(out: Path, minutes: float, base_seed: int, max_grasps: int = 40) -> 
     """Run trials until ``minutes`` pass; append rows to ``out`` (npz) as they come."""
     import torch
 
+    from scgrasp.ranking import rank_indices
     from services.executor.config import ExecutorConfig
     from services.executor.core import Executor
     from services.grasp.core import GraspGenerator, GraspRequest
-    from services.grasp.ranking import rank_indices
 
     torch.set_num_threads(1)
     ex = Executor(ExecutorConfig(split="train"))
