@@ -131,6 +131,29 @@ def start_server(
     return handle
 
 
+def serve_when_ready(
+    handle: ServiceHandle, warm_up: Callable[[], None], *, block: bool = False
+) -> ServiceHandle:
+    """Run ``warm_up`` (load models, build the world) in a background thread, then report
+    SERVING; with ``block`` wait for it. Until then health says NOT_SERVING."""
+
+    def _run():
+        warm_up()
+        handle.set_serving(True)
+
+    thread = threading.Thread(target=_run, name=f"{handle.name}-warm-up", daemon=True)
+    thread.start()
+    if block:
+        thread.join()
+    return handle
+
+
+def serve_forever(start: Callable[..., ServiceHandle], config) -> None:
+    """A service's main(): log to stderr, ``start(config)``, stop gracefully on SIGTERM/SIGINT."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    run_until_signal(start(config))
+
+
 def run_until_signal(handle: ServiceHandle) -> None:
     """Block until SIGTERM or SIGINT, then stop gracefully (for a service's main())."""
     done = threading.Event()

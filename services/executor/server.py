@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import argparse
 import logging
-import threading
 
 from scgrasp.api.v1 import executor_pb2_grpc
-from scgrasp.server import ServiceHandle, run_until_signal, start_server
+from scgrasp.server import ServiceHandle, start_server
 from scgrasp.server.config import add_server_arguments, load_yaml, server_config_from_args
+from scgrasp.server.runner import serve_forever, serve_when_ready
 from services.executor.config import ExecutorConfig
 from services.executor.core import Executor
 from services.executor.servicer import SERVICE_NAME, ExecutorServicer
@@ -28,15 +28,7 @@ def start(config: ExecutorConfig, *, block_until_ready: bool = False) -> Service
         [SERVICE_NAME],
     )
 
-    def _warm_up():
-        core.warm_up()
-        handle.set_serving(True)
-
-    thread = threading.Thread(target=_warm_up, name="executor-warm-up", daemon=True)
-    thread.start()
-    if block_until_ready:
-        thread.join()
-    return handle
+    return serve_when_ready(handle, core.warm_up, block=block_until_ready)
 
 
 def parse_config(argv: list[str] | None = None) -> ExecutorConfig:
@@ -56,9 +48,7 @@ def parse_config(argv: list[str] | None = None) -> ExecutorConfig:
 
 
 def main(argv: list[str] | None = None) -> None:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    handle = start(parse_config(argv))
-    run_until_signal(handle)
+    serve_forever(start, parse_config(argv))
 
 
 if __name__ == "__main__":

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import argparse
 import logging
-import threading
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from scgrasp.api.v1 import segment_pb2_grpc
-from scgrasp.server import ServerConfig, ServiceHandle, run_until_signal, start_server
+from scgrasp.server import ServerConfig, ServiceHandle, start_server
 from scgrasp.server.config import add_server_arguments, load_yaml, server_config_from_args
+from scgrasp.server.runner import serve_forever, serve_when_ready
 from services.segment.core import Segmenter
 from services.segment.servicer import SERVICE_NAME, SegmentServicer
 
@@ -43,13 +43,8 @@ def start(config: SegmentConfig, *, block_until_ready: bool = False) -> ServiceH
 
             torch.set_num_threads(config.torch_threads)
         core.warm_up()
-        handle.set_serving(True)
 
-    thread = threading.Thread(target=_warm_up, name="segment-warm-up", daemon=True)
-    thread.start()
-    if block_until_ready:
-        thread.join()
-    return handle
+    return serve_when_ready(handle, _warm_up, block=block_until_ready)
 
 
 def parse_config(argv: list[str] | None = None) -> SegmentConfig:
@@ -66,9 +61,7 @@ def parse_config(argv: list[str] | None = None) -> SegmentConfig:
 
 
 def main(argv: list[str] | None = None) -> None:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    handle = start(parse_config(argv))
-    run_until_signal(handle)
+    serve_forever(start, parse_config(argv))
 
 
 if __name__ == "__main__":
