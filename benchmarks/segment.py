@@ -171,6 +171,7 @@ def run(n_scenes: int, objects: str | None, seed0: int, out_dir=RESULTS) -> dict
             "depth_noise": True,
             "resolution": "640x480",
         },
+        **summary_keys(per_level, lat),
         "levels": per_level,
         "latency": lat,
         "targets": TARGETS["issue"],
@@ -275,6 +276,20 @@ def train_classifier(n_scenes: int, seed0: int = 500_000) -> dict:
                 labels.append(CATEGORIES.index(o.category))
     world.close()
     return train(np.array(feats), np.array(labels), hidden=32, epochs=800, weight_decay=1e-3)
+
+
+def summary_keys(per_level: dict, lat: dict) -> dict:
+    """The headline numbers: IoU per level, accuracies over every scene, frame latency p50."""
+    n = sum(v["scenes"] for v in per_level.values())
+    return {
+        "iou": {k: v["mean_iou"] for k, v in per_level.items()},
+        "grounding_accuracy": sum(v["grounding_accuracy"] * v["scenes"] for v in per_level.values())
+        / max(n, 1),
+        "category_accuracy": sum(v["category_accuracy"] * v["scenes"] for v in per_level.values())
+        / max(n, 1),
+        "latency_ms_p50": lat["frame_ms"]["p50"],
+        "batch8_ms_p50": lat["batch8_ms"]["p50"],
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
