@@ -295,6 +295,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--template-shapes", type=int, default=50)
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     ap.add_argument("--no-batch", action="store_true", help="skip the batch-size measurement")
+    ap.add_argument(
+        "--skip-incomplete",
+        action="store_true",
+        help="leave out checkpoints without a diffusion stage (a run still in training)",
+    )
     ap.add_argument("--out", default=str(RESULTS))
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
@@ -310,7 +315,30 @@ def main(argv: list[str] | None = None) -> int:
             hypotheses=a.hypotheses, ddim_steps=a.ddim_steps, refine_steps=a.refine_steps
         ),
     )
-    have = set(registry.categories())
+    have = set(registry.categories()) & set(cats)
+    # one model per category for the whole run (the trainer may rewrite files meanwhile)
+    completers = {c: registry.get(c) for c in sorted(have)}
+    incomplete = sorted(
+        c
+        for c, comp in completers.items()
+        if comp.mode != "diffusion"
+        and comp.metadata.get("train_config", {}).get("sdf_input") != "partial"
+    )
+    if a.skip_incomplete:
+        for c in incomplete:
+            log.info("%s: checkpoint without a diffusion stage (still training?): skipped", c)
+            del completers[c]
+        have -= set(incomplete)
+    ckpt_info = {
+        c: {
+            "path": str(registry.scan()[c]),
+            "mode": comp.mode,
+            "stages_done": list(comp.metadata.get("stages_done", [])),
+            "val_chamfer_mm": comp.metadata.get("chamfer_mm"),
+            "seconds": comp.metadata.get("seconds"),
+        }
+        for c, comp in completers.items()
+    }
     ex = Executor(ExecutorConfig(objects_dir=a.objects, split="test"))
     ex.warm_up()
     t_start = time.perf_counter()
@@ -329,7 +357,7 @@ def main(argv: list[str] | None = None) -> int:
     rows, examples, latency, batch_obs, skipped = [], {}, [], {}, []
     for li, level in enumerate(levels):
         for ci, cat in enumerate(cats):
-            completer = registry.get(cat) if cat in have else None
+            completer = completers.get(cat)
             done, k = 0, -1
             while done < a.per_category and k < 3 * a.per_category:
                 k += 1
@@ -424,12 +452,12 @@ def main(argv: list[str] | None = None) -> int:
         cat = max(batch_obs, key=lambda c: len(batch_obs[c]))
         batch = {
             "category": cat,
-            "seconds_per_object": batch_cost(registry.get(cat), batch_obs[cat]),
+            "seconds_per_object": batch_cost(completers[cat], batch_obs[cat]),
             "loadavg": os.getloadavg(),
         }
         s = batch["seconds_per_object"]
         ratio = s["16"] / s["1"]
-    modes = {c: registry.get(c).mode for c in cats if c in have}
+    modes = {c: comp.mode for c, comp in completers.items()}
     lat = percentiles([x * 1e3 for x in latency], (50, 90, 99))
     data = {
         "points": POINTS,
@@ -453,8 +481,11 @@ def main(argv: list[str] | None = None) -> int:
             "base_seed": BASE_SEED,
         },
         "template_kind": {c: t.kind for c, t in templates.items()},
-        "checkpoints_found": sorted(have & set(cats)),
-        "checkpoints_missing": sorted(set(cats) - have),
+        "checkpoints_found": sorted(have),
+        "checkpoints_missing": sorted(set(cats) - have - set(incomplete)),
+        "checkpoints_incomplete": incomplete,
+        "checkpoints_skipped_incomplete": incomplete if a.skip_incomplete else [],
+        "checkpoint_info": ckpt_info,
         "modes": modes,
         "chamfer_mm": table("chamfer_mm"),
         "fscore_5mm": table("fscore_5mm"),
@@ -485,8 +516,9 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"Chamfer: {data['chamfer_definition']}. F@5mm: {data['fscore_definition']}.",
         "",
-        f"Checkpoints: found {data['checkpoints_found']}, missing {data['checkpoints_missing']};"
-        f" modes {modes}.",
+        f"Checkpoints: used {data['checkpoints_found']}, missing {data['checkpoints_missing']},"
+        f" without a diffusion stage yet {incomplete}"
+        f"{' (skipped)' if a.skip_incomplete else ''}; modes {modes}.",
         "",
     ]
     trows = []

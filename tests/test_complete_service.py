@@ -40,6 +40,10 @@ CHAMFER_BOUND_MM: dict[str, float] = {
     # seed 0 (seeds 0-5: 13.8-23.0 mm), WORSE than the partial cloud (10.1 mm): a regression
     # guard for this weak checkpoint only; tighten it when a longer run replaces the file
     "bottle": 27.0,
+    # bowl.pt of 12:24 (12-min run; val Chamfer after the VAE 19 mm, diffusion 24 mm): 44.1 mm
+    # at seed 0 (seeds 0-3: 35.9-44.1 mm), far worse than the partial cloud (17.0 mm): a
+    # regression guard for this weak checkpoint only
+    "bowl": 60.0,
 }
 UNMEASURED_FACTOR = 1.5
 POINTS = 16384
@@ -119,20 +123,27 @@ def test_batch_matches_single_and_fallback_is_reported(random_server):
     stub, _ = random_server
     (pa, cam), (pb_, _) = _sphere_view(seed=1), _sphere_view(seed=2)
     items = [_item(pa, cam, seed=5), _item(pb_, cam, seed=6, num_hypotheses=3)]
-    resp, call = stub.Complete.with_call(pb.CompleteRequest(category="bottle", items=items))
+    # resolution 17: one coarse grid (untrained models have noisy surfaces everywhere)
+    resp, call = stub.Complete.with_call(
+        pb.CompleteRequest(category="bottle", items=items, resolution=17)
+    )
     assert dict(call.trailing_metadata())["scgrasp-complete-mode"] == "diffusion"
     assert [len(r.hypotheses) for r in resp.results] == [4, 3]
     for r in resp.results:
         assert sum(h.chosen for h in r.hypotheses) == 1
         assert "total" in r.timings.seconds
-    alone = stub.Complete(pb.CompleteRequest(category="bottle", items=[items[1]])).results[0]
+    alone = stub.Complete(
+        pb.CompleteRequest(category="bottle", items=[items[1]], resolution=17)
+    ).results[0]
     np.testing.assert_allclose(
         [h.surface_error_m for h in alone.hypotheses],
         [h.surface_error_m for h in resp.results[1].hypotheses],
         rtol=1e-4,
         atol=1e-6,
     )
-    _, call = stub.Complete.with_call(pb.CompleteRequest(category="can", items=items[:1]))
+    _, call = stub.Complete.with_call(
+        pb.CompleteRequest(category="can", items=items[:1], resolution=17)
+    )
     assert dict(call.trailing_metadata())["scgrasp-complete-mode"] == "encoder_fallback"
 
 
@@ -178,7 +189,8 @@ def test_request_level_errors_and_still_serving(random_server):
     assert code == grpc.StatusCode.INVALID_ARGUMENT and details.startswith("resolution")
     h = health_pb2_grpc.HealthStub(channel)
     assert h.Check(health_pb2.HealthCheckRequest()).status == health_pb2.HealthCheckResponse.SERVING
-    assert len(stub.Complete(pb.CompleteRequest(category="bottle", items=[_item(p, cam)])).results)
+    ok = stub.Complete(pb.CompleteRequest(category="bottle", items=[_item(p, cam)], resolution=17))
+    assert len(ok.results) == 1
 
 
 # --------------------------------------------------------------------------- real checkpoints

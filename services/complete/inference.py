@@ -575,11 +575,13 @@ class Completer:
             "hypotheses": (t2 - t1) / n,
             "rank": (t3 - t2) / n,
         }
-        chosen, row = [], 0
+        chosen, starts, row = [], [], 0
         for it, sc in zip(items, scores, strict=True):
             chosen.append(row + next(i for i, h in enumerate(sc) if h.chosen))
+            starts.append(row)
             row += it.hyps
         sel = torch.tensor(chosen)
+        all_planes, all_g = planes, g
         planes, g = planes[sel], g[sel]
         refined = z is not None and self.config.refine_steps > 0
         if refined:
@@ -595,6 +597,19 @@ class Completer:
             timings = dict(shared)
             t5 = time.perf_counter()
             out = self._mesh(it, grids[i], origin, spacing, timings)
+            # no surface from the chosen hypothesis: the next best one that has a surface
+            for k in np.argsort([-h.score for h in sc]):
+                if not isinstance(out, str) or sc[k].chosen:
+                    continue
+                j = starts[i] + int(k)
+                grid_k, _, _, _ = multilevel_sdf_grids(
+                    self.model, all_planes[j : j + 1], all_g[j : j + 1], levels
+                )
+                out = self._mesh(it, grid_k[0], origin, spacing, timings)
+                if not isinstance(out, str):
+                    for h in sc:
+                        h.chosen = False
+                    sc[k].chosen = True
             if isinstance(out, str):
                 out = CompletionResult(
                     np.zeros((0, 3), np.float32),
