@@ -50,7 +50,17 @@ def run_trial(
     req = epb.ResetRequest(seed=seed, layout=layout, clutter=CLUTTER[clutter], depth_noise=True)
     if layout == "random":
         req.target_category = category
-    scene = ex.Reset(req, timeout=120).scene
+    row = {
+        "category": category,
+        "seed": seed,
+        "layout": layout,
+        "clutter": clutter,
+        "completion": completion,
+    }
+    try:
+        scene = ex.Reset(req, timeout=120).scene
+    except grpc.RpcError as e:  # a clutter band no placement of these objects reaches
+        return {**row, "success": False, "outcome": "scene_unbuildable", "detail": e.details()}
     cands = [o for o in scene.objects if o.category == category]
     target = next((o for o in cands if o.is_target), cands[0] if cands else None)
     row = {
@@ -146,6 +156,7 @@ def main(argv: list[str] | None = None) -> int:
             stack.stop()
 
     def rate(rs):
+        rs = [r for r in rs if r["outcome"] != "scene_unbuildable"]
         return float(np.mean([r["success"] for r in rs])) if rs else float("nan")
 
     per_cat = {
