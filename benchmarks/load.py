@@ -1,14 +1,20 @@
 """bench load: PlanGrasps under concurrent clients, batching on and off in the same run.
 
-    python -m benchmarks load [--concurrency 1,2,4,8,16,32] [--seconds 20] [--address ORCH]
+    python -m benchmarks load [--concurrency 1,2,4,8,16,32] [--seconds 20] [--stack processes]
 
-The services run as the embedded stack in this process; the clients run in a child process, so
-this process's CPU time is what the services spend. Per concurrency level (after a warm-up that
-is not counted): count, rps, latency min/avg/max/p50/p90/p95/p99, status codes, and from the
-orchestrator's /metrics the mean batch size and queue vs compute time per stage. The CPU limit
-is cores / (CPU seconds per request at concurrency 1); efficiency = throughput / that limit.
-Then an overload phase: more clients than the queues hold, to see RESOURCE_EXHAUSTED and how
-fast it comes.
+The stack: ``processes`` (default; the deployment's shape: segment, grasp, complete-apple and the
+orchestrator as local processes from deploy/topology.yaml, each with its own interpreter) or
+``embedded`` (every service in this process). The clients run in a child process; the CPU seconds
+counted are those of the service processes (or of this process, embedded), so CPU per request is
+what the services spend. Per concurrency level (after a warm-up that is not counted): count, rps,
+latency min/avg/max/p50/p90/p95/p99, status codes, and from the orchestrator's /metrics the mean
+batch size and queue vs compute time per stage. The CPU limit is cores / (CPU seconds per request
+at concurrency 1); efficiency = throughput / that limit. Batching on and off in the same run.
+
+Then an overload phase against the batching stack: a burst of clients, all at once, far more
+than the queues (``max_queue`` per stage) and the orchestrator (``max_concurrent_rpcs``) hold;
+the rejected ones must be answered RESOURCE_EXHAUSTED fast (reported: how many, and their
+latency p50/p99/max), the accepted ones still complete.
 """
 
 from __future__ import annotations
@@ -17,10 +23,13 @@ import argparse
 import logging
 import multiprocessing as mp
 import os
+import tempfile
 import threading
 import time
 import urllib.request
 from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import grpc
 import numpy as np
@@ -44,8 +53,10 @@ def _client_worker(
     warmup_s: float,
     timeout_s: float,
     out,
+    backoff_s: float = 0.0,
 ) -> None:
-    """Child process: `concurrency` threads send PlanGrasps for `seconds` after a warm-up."""
+    """Child process: `concurrency` threads send PlanGrasps for `seconds` after a warm-up; a
+    thread whose request failed waits `backoff_s` before the next (overload)."""
     req = opb.PlanRequest.FromString(request_bytes)
     stub = orchestrator_pb2_grpc.OrchestratorServiceStub(make_channel(address))
     t_start = time.monotonic()
@@ -59,15 +70,17 @@ def _client_worker(
             t0 = time.monotonic()
             if t0 >= t_end:
                 return
-            code = "OK"
+            code, details = "OK", ""
             try:
                 stub.PlanGrasps(req, timeout=timeout_s)
             except grpc.RpcError as e:
-                code = e.code().name
+                code, details = e.code().name, e.details() or ""
             t1 = time.monotonic()
             if t0 >= t_measure:
                 with lock:
-                    results.append((t0, t1, code))
+                    results.append((t0, t1, code, details))
+            if code != "OK" and backoff_s:
+                time.sleep(backoff_s)
 
     threads = [threading.Thread(target=loop) for _ in range(concurrency)]
     for t in threads:
@@ -77,8 +90,63 @@ def _client_worker(
     out.put(results)
 
 
-def _metrics(port: int) -> dict[tuple[str, str, str], float]:
-    text = urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=5).read().decode()
+@dataclass
+class Target:
+    """A running stack: where the orchestrator is, its /metrics, and the services' CPU seconds."""
+
+    address: str
+    metrics_url: str
+    cpu_seconds: Callable[[], float]
+    stop: Callable[[], None]
+    kind: str
+
+
+def _embedded(batching: bool) -> Target:
+    from orchestrator.stack import start_stack
+
+    stack = start_stack(with_executor=False, batching_enabled=batching, metrics=True)
+    port = stack.handles["orchestrator"].metrics_port
+    return Target(
+        stack.address, f"http://127.0.0.1:{port}/metrics", time.process_time, stack.stop, "embedded"
+    )
+
+
+def _processes(batching: bool) -> Target:
+    import dataclasses
+
+    import psutil
+
+    from orchestrator.launcher import Topology, free_base_port, launch
+
+    topo = Topology.load()
+    if not batching:
+        orch = topo.services["orchestrator"]
+        services = dict(topo.services)
+        services["orchestrator"] = dataclasses.replace(orch, args=(*orch.args, "--no-batching"))
+        topo = dataclasses.replace(topo, services=services)
+    names = ["segment", "grasp", "complete-apple", "orchestrator"]
+    run_dir = tempfile.mkdtemp(prefix="scgrasp-load-")
+    up = launch(topo, free_base_port(topo), only=names, run_dir=run_dir)
+    procs = [psutil.Process(p.pid) for p in up.processes.values()]
+
+    def cpu() -> float:
+        total = 0.0
+        for p in procs:
+            t = p.cpu_times()
+            total += t.user + t.system + t.children_user + t.children_system
+        return total
+
+    return Target(
+        up.address("orchestrator"), up.metrics_url("orchestrator"), cpu, up.stop, "processes"
+    )
+
+
+def start_target(kind: str, batching: bool) -> Target:
+    return _processes(batching) if kind == "processes" else _embedded(batching)
+
+
+def _metrics(url: str) -> dict[tuple[str, str, str], float]:
+    text = urllib.request.urlopen(url, timeout=5).read().decode()
     values = {}
     for fam in text_string_to_metric_families(text):
         for s in fam.samples:
@@ -112,22 +180,20 @@ def _stage_summary(before: dict, after: dict) -> dict:
 
 
 def run_level(
-    address, metrics_port, request_bytes, concurrency, seconds, warmup_s, timeout_s
+    target: Target, request_bytes, concurrency, seconds, warmup_s, timeout_s, backoff_s=0.0
 ) -> dict:
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    p = ctx.Process(
-        target=_client_worker,
-        args=(address, request_bytes, concurrency, seconds, warmup_s, timeout_s, q),
-    )
+    args = (target.address, request_bytes, concurrency, seconds, warmup_s, timeout_s, q, backoff_s)
+    p = ctx.Process(target=_client_worker, args=args)
     p.start()
     time.sleep(warmup_s)
-    before_m = _metrics(metrics_port)
-    cpu0, wall0 = time.process_time(), time.monotonic()
+    before_m = _metrics(target.metrics_url)
+    cpu0, wall0 = target.cpu_seconds(), time.monotonic()
     results = q.get()
-    cpu1, wall1 = time.process_time(), time.monotonic()
+    cpu1, wall1 = target.cpu_seconds(), time.monotonic()
     p.join()
-    after_m = _metrics(metrics_port)
+    after_m = _metrics(target.metrics_url)
     ok = [r for r in results if r[2] == "OK"]
     lat = [1e3 * (r[1] - r[0]) for r in ok]
     span = (max(r[1] for r in results) - min(r[0] for r in results)) if results else seconds
@@ -147,19 +213,20 @@ def run_level(
         "cpu_s_per_request": (cpu1 - cpu0) / n if n else float("nan"),
         "cpu_utilisation": (cpu1 - cpu0) / max(wall1 - wall0, 1e-9),
         "stages": _stage_summary(before_m, after_m),
+        "results": results,
     }
 
 
-def sweep(batching: bool, levels, seconds, warmup_s, timeout_s, request_bytes) -> list[dict]:
-    from orchestrator.stack import start_stack
-
-    stack = start_stack(with_executor=False, batching_enabled=batching, metrics=True)
+def sweep(
+    kind: str, batching: bool, levels, seconds, warmup_s, timeout_s, request_bytes
+) -> list[dict]:
+    target = start_target(kind, batching)
     try:
-        port = stack.handles["orchestrator"].metrics_port
         rows = []
         for c in levels:
-            row = run_level(stack.address, port, request_bytes, c, seconds, warmup_s, timeout_s)
+            row = run_level(target, request_bytes, c, seconds, warmup_s, timeout_s)
             row["batching"] = batching
+            row.pop("results")
             rows.append(row)
             print(
                 f"batching {'on ' if batching else 'off'} c={c:2d}: {row['rps']:.2f} rps, "
@@ -169,7 +236,36 @@ def sweep(batching: bool, levels, seconds, warmup_s, timeout_s, request_bytes) -
             )
         return rows
     finally:
-        stack.stop()
+        target.stop()
+
+
+def overload(
+    kind: str, clients: int, seconds: float, warmup_s: float, timeout_s: float, request_bytes
+) -> dict:
+    """More clients than the stack holds (the stage queues, ``max_queue`` each, and the
+    orchestrator's ``max_concurrent_rpcs``), each sending again at once after an answer and 1 s
+    after a rejection: how fast RESOURCE_EXHAUSTED comes while the stack is full."""
+    target = start_target(kind, True)
+    try:
+        row = run_level(target, request_bytes, clients, seconds, warmup_s, timeout_s, 1.0)
+    finally:
+        target.stop()
+    results = row.pop("results")
+    rejected = [1e3 * (r[1] - r[0]) for r in results if r[2] == "RESOURCE_EXHAUSTED"]
+    row["rejected_latency_ms"] = {
+        **percentiles(rejected),
+        "max": max(rejected, default=float("nan")),
+    }
+    row["rejection_messages"] = sorted(
+        {r[3] for r in results if r[2] == "RESOURCE_EXHAUSTED"}, key=len
+    )[:5]
+    rl = row["rejected_latency_ms"]
+    print(
+        f"overload c={clients}: codes {row['status_codes']}, rejected p50 {rl['p50']:.1f} ms, "
+        f"p99 {rl['p99']:.1f}, max {rl['max']:.1f}",
+        flush=True,
+    )
+    return row
 
 
 def make_request() -> bytes:
@@ -219,6 +315,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=20.0, help="measured seconds per level")
     ap.add_argument("--warmup", type=float, default=5.0, help="uncounted seconds per level")
     ap.add_argument("--timeout", type=float, default=60.0, help="client deadline, s")
+    ap.add_argument("--stack", default="processes", choices=["processes", "embedded"])
+    ap.add_argument("--overload", type=int, default=192, help="overload clients (0: skip)")
     ap.add_argument("--name", default="load")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
@@ -226,7 +324,14 @@ def main(argv: list[str] | None = None) -> int:
     request = make_request()
     rows = []
     for batching in (True, False):
-        rows += sweep(batching, levels, args.seconds, args.warmup, args.timeout, request)
+        rows += sweep(
+            args.stack, batching, levels, args.seconds, args.warmup, args.timeout, request
+        )
+    burst = (
+        overload(args.stack, args.overload, args.seconds, args.warmup, args.timeout, request)
+        if args.overload
+        else None
+    )
 
     def at(batching, c):
         return next((r for r in rows if r["batching"] == batching and r["concurrency"] == c), None)
@@ -243,7 +348,8 @@ def main(argv: list[str] | None = None) -> int:
             "client_timeout_s": args.timeout,
             "prompt": PROMPT,
             "scene": str(SCENE),
-            "stack": "embedded (services in this process, clients in a child)",
+            "stack": args.stack,
+            "overload_clients": args.overload,
         },
         "plan_ms_p50": c1["latency_ms"]["p50"] if c1 else float("nan"),
         "cpu_s_per_request": c1["cpu_s_per_request"] if c1 else float("nan"),
@@ -258,6 +364,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         if c16_on and c16_on["stages"]
         else float("nan"),
+        "overload": burst,
+        "overload_rejected_ms_p99": burst["rejected_latency_ms"]["p99"] if burst else None,
         "levels": rows,
     }
     lines = [
@@ -277,7 +385,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['cpu_s_per_request']:.2f} | {mb:.2f} |"
         )
     md = (
-        f"PlanGrasps ({PROMPT!r}, completion on) against the embedded stack; "
+        f"PlanGrasps ({PROMPT!r}, completion on) against the {args.stack} stack; "
         f"{args.seconds:.0f} s per level after {args.warmup:.0f} s warm-up.\n\n"
         f"plan p50 at c=1: {data['plan_ms_p50']:.0f} ms; CPU {data['cpu_s_per_request']:.2f} "
         f"s/request -> limit {cpu_limit:.2f} rps on {cores} cores; c=16: "
@@ -285,6 +393,14 @@ def main(argv: list[str] | None = None) -> int:
         f"batching on/off {data['batching_on_over_off']:.2f}, mean batch "
         f"{data['mean_batch_size_c16']:.2f}\n\n" + "\n".join(lines) + "\n"
     )
+    if burst:
+        rl = burst["rejected_latency_ms"]
+        md += (
+            f"\nOverload: {burst['concurrency']} clients (1 s back-off after a rejection): "
+            f"{burst['status_codes']}, {burst['rps']:.2f} rps served; RESOURCE_EXHAUSTED in "
+            f"p50 {rl['p50']:.1f} ms, p99 {rl['p99']:.1f} ms, max {rl['max']:.1f} ms "
+            f"({'; '.join(burst['rejection_messages'])}).\n"
+        )
     path = write_results(args.name, data, md)
     _plot(rows, cpu_limit, path.with_suffix(".png"))
     print(f"-> {path}")

@@ -124,13 +124,7 @@ class Batcher(Generic[T, R]):
         """
         fut: Future = Future()
         with self._cv:
-            if self._closed:
-                raise Unavailable(f"queue {self.name} is shut down")
-            if len(self._queue) >= self.settings.max_queue:
-                self._observer.dropped("queue_full")
-                raise ResourceExhausted(
-                    f"queue {self.name} is full ({self.settings.max_queue} pending); retry later"
-                )
+            self._check_open_and_room()
             self._queue.append(_Item(value, fut, self._clock(), deadline, is_cancelled))
             self._observer.queued(len(self._queue))
             self._cv.notify()
@@ -141,6 +135,21 @@ class Batcher(Generic[T, R]):
         fut = self.submit(value, deadline, is_cancelled)
         timeout = None if deadline is None else max(deadline - self._clock(), 0.0) + 5.0
         return fut.result(timeout=timeout)
+
+    def check_room(self) -> None:
+        """Raise what ``submit`` would raise now (ResourceExhausted, Unavailable): lets a caller
+        refuse a request at the door, before it spends time preparing the item."""
+        with self._cv:
+            self._check_open_and_room()
+
+    def _check_open_and_room(self) -> None:  # holds self._cv
+        if self._closed:
+            raise Unavailable(f"queue {self.name} is shut down")
+        if len(self._queue) >= self.settings.max_queue:
+            self._observer.dropped("queue_full")
+            raise ResourceExhausted(
+                f"queue {self.name} is full ({self.settings.max_queue} pending); retry later"
+            )
 
     @property
     def pending(self) -> int:

@@ -19,6 +19,11 @@ class StageBatching(BaseModel):
     workers: int = Field(1, ge=1, le=32, description="batches of this stage in flight at once")
 
 
+# The orchestrator's handlers mostly wait on the stage queues, so it needs many threads; beyond
+# them gRPC answers RESOURCE_EXHAUSTED at once instead of letting requests wait for a thread.
+SERVER_DEFAULTS = {"max_workers": 128, "max_concurrent_rpcs": 64}
+
+
 def _default_batching() -> dict[str, StageBatching]:
     return {
         "segment": StageBatching(max_batch_size=8, max_delay_ms=5.0),
@@ -37,7 +42,7 @@ class OrchestratorConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    server: ServerConfig = Field(default_factory=ServerConfig)
+    server: ServerConfig = Field(default_factory=lambda: ServerConfig(**SERVER_DEFAULTS))
     executor: str | None = Field(None, description="executor address (Pick needs it)")
     segment: str = Field(..., description="segment service address")
     grasp: str = Field(..., description="grasp service address")

@@ -25,8 +25,10 @@ import argparse
 import json
 import logging
 import os
+import random
 import re
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -338,6 +340,23 @@ def launch(
         launched.stop()
         raise
     return launched
+
+
+def free_base_port(topology: Topology) -> int:
+    """A base port whose shifted gRPC and metrics ports are all free now."""
+    offsets = [
+        p - topology.base_port for s in topology.services.values() for p in (s.port, s.metrics_port)
+    ]
+    for _ in range(50):
+        base = random.randrange(20000, 40000, 100)
+        try:
+            for off in offsets:
+                with socket.socket() as s:
+                    s.bind(("127.0.0.1", base + off))
+        except OSError:
+            continue
+        return base
+    raise RuntimeError("no free port range")
 
 
 # ----------------------------------------------------------------------------- command line

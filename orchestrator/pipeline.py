@@ -224,6 +224,7 @@ class Pipeline:
         t0 = time.monotonic()
         timings: dict[str, float] = {}
         opts = request.options
+        self.segment_queue.check_room()  # overloaded: refuse before any work
         if not request.prompt.strip():
             raise InvalidArgument("prompt", "must not be empty")
         if request.category and request.category not in CATEGORIES:

@@ -10,7 +10,7 @@ from pathlib import Path
 import yaml
 from prometheus_client import CollectorRegistry
 
-from orchestrator.config import OrchestratorConfig
+from orchestrator.config import SERVER_DEFAULTS, OrchestratorConfig
 from orchestrator.pipeline import Pipeline
 from orchestrator.servicer import SERVICE_NAME, OrchestratorServicer
 from scgrasp.api.v1 import orchestrator_pb2_grpc
@@ -46,7 +46,8 @@ def parse_config(argv: list[str] | None = None) -> OrchestratorConfig:
     parser.add_argument("--no-batching", action="store_true", help="every request alone")
     args = parser.parse_args(argv)
     data = yaml.safe_load(Path(args.config).read_text()) if args.config else {}
-    data["server"] = server_config_from_args(args, data.get("server")).model_dump()
+    section = {**SERVER_DEFAULTS, **(data.get("server") or {})}
+    data["server"] = server_config_from_args(args, section).model_dump()
     for key in ("executor", "segment", "grasp"):
         if getattr(args, key):
             data[key] = getattr(args, key)

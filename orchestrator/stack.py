@@ -8,7 +8,7 @@ import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from orchestrator.config import OrchestratorConfig
+from orchestrator.config import SERVER_DEFAULTS, OrchestratorConfig
 from orchestrator.pipeline import Pipeline
 from orchestrator.server import start as start_orchestrator
 from scgrasp.server import ServerConfig, ServiceHandle
@@ -84,7 +84,7 @@ def start_stack(
             cc["checkpoints"] = checkpoints
         handles["complete"] = start_complete(CompleteConfig(**cc), block_until_ready=True)
         config = OrchestratorConfig(
-            server=server,
+            server=server.model_copy(update=SERVER_DEFAULTS),
             executor=handles["executor"].address if with_executor else None,
             segment=handles["segment"].address,
             grasp=handles["grasp"].address,

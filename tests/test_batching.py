@@ -110,6 +110,8 @@ def test_full_queue_is_refused_at_once_naming_the_queue():
     with pytest.raises(ResourceExhausted, match="complete/bowl"):
         b.submit(3)
     assert time.perf_counter() - t < 0.05
+    with pytest.raises(ResourceExhausted, match="complete/bowl"):
+        b.check_room()  # what a caller asks before preparing an item
     gate.set()
     assert [f.result(5) for f in futures] == [0, 1, 2]
     b.close()

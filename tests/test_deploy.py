@@ -5,10 +5,8 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -19,7 +17,7 @@ import grpc
 import pytest
 import yaml
 
-from orchestrator.launcher import CONTAINER_HOST, ROOT, Topology, launch
+from orchestrator.launcher import CONTAINER_HOST, ROOT, Topology, free_base_port, launch
 from orchestrator.server import parse_config as parse_orchestrator
 from scgrasp.server import ServerConfig, start_server
 from scgrasp.server.healthcheck import main as healthcheck
@@ -297,25 +295,8 @@ def test_healthcheck_exits_zero_only_when_serving():
 # ----------------------------------------------------------------------------- the launcher
 
 
-def _free_base_port(topology: Topology) -> int:
-    """A base port whose shifted gRPC and metrics ports are all free now."""
-    offsets = [
-        p - topology.base_port for s in topology.services.values() for p in (s.port, s.metrics_port)
-    ]
-    for _ in range(50):
-        base = random.randrange(20000, 40000, 100)
-        try:
-            for off in offsets:
-                with socket.socket() as s:
-                    s.bind(("127.0.0.1", base + off))
-        except OSError:
-            continue
-        return base
-    raise RuntimeError("no free port range")
-
-
 def test_launcher_up_and_down_from_the_command_line(topology, tmp_path):
-    base = _free_base_port(topology)
+    base = free_base_port(topology)
     run_dir = tmp_path / "run"
     cmd = [sys.executable, "-m", "orchestrator.launcher"]
     up = subprocess.Popen(
@@ -358,7 +339,7 @@ def test_launched_stack_picks_the_green_apple_for_a_remote_client(topology, tmp_
 
     started = time.monotonic()
     with launch(
-        topology, base_port=_free_base_port(topology), only=APPLE_PICK, run_dir=tmp_path
+        topology, base_port=free_base_port(topology), only=APPLE_PICK, run_dir=tmp_path
     ) as up:
         assert set(up.processes) == set(APPLE_PICK)
         with grpc.insecure_channel(up.address("executor")) as channel:

@@ -19,8 +19,13 @@ NAME = grasp_pb2.DESCRIPTOR.services_by_name["GraspService"].full_name
 class _Probe(grasp_pb2_grpc.GraspServiceServicer):
     """Raises what the test asks for, to exercise the one error-mapping place."""
 
+    def __init__(self, gate=None):
+        self.gate = gate
+
     def Generate(self, request, context):
         n = len(request.items)
+        if n == 4 and self.gate is not None:
+            self.gate.wait(10)
         if n == 1:
             raise InvalidArgument("items[0].object.points", "0 points")
         if n == 2:
@@ -110,3 +115,31 @@ def test_loopback_by_default():
     assert ServerConfig().host == "127.0.0.1"
     with pytest.raises(ValueError):
         ServerConfig(port=70000)
+
+
+def test_rpcs_beyond_the_concurrency_limit_are_refused_at_once():
+    import threading
+    import time
+
+    gate = threading.Event()
+    handle = start_server(
+        "probe",
+        ServerConfig(max_concurrent_rpcs=2),
+        lambda s: grasp_pb2_grpc.add_GraspServiceServicer_to_server(_Probe(gate), s),
+        [NAME],
+    )
+    try:
+        stub = grasp_pb2_grpc.GraspServiceStub(grpc.insecure_channel(handle.address))
+        held = grasp_pb2.GenerateRequest(items=[grasp_pb2.GenerateItem()] * 4)
+        futures = [stub.Generate.future(held, timeout=20) for _ in range(2)]
+        time.sleep(0.3)  # both are in the handler, holding the two slots
+        t = time.perf_counter()
+        with pytest.raises(grpc.RpcError) as e:
+            stub.Generate(held, timeout=5)
+        assert e.value.code() == grpc.StatusCode.RESOURCE_EXHAUSTED
+        assert time.perf_counter() - t < 0.5
+        gate.set()
+        assert all(len(f.result().results) == 4 for f in futures)  # accepted ones complete
+    finally:
+        gate.set()
+        handle.stop(0)

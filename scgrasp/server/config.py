@@ -26,6 +26,9 @@ class ServerConfig(BaseModel):
         None, ge=0, le=65535, description="Prometheus /metrics HTTP port; None = off, 0 = free"
     )
     max_workers: int = Field(8, ge=1, le=256, description="gRPC handler threads")
+    max_concurrent_rpcs: int | None = Field(
+        None, ge=1, description="RPCs in flight beyond this are answered RESOURCE_EXHAUSTED at once"
+    )
     max_message_bytes: int = Field(
         DEFAULT_MAX_MESSAGE_BYTES, ge=4 * 1024 * 1024, description="send/receive message limit"
     )

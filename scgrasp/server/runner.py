@@ -100,6 +100,7 @@ def start_server(
         futures.ThreadPoolExecutor(max_workers=config.max_workers, thread_name_prefix=name),
         interceptors=[ErrorMappingInterceptor(metrics)],
         options=options,
+        maximum_concurrent_rpcs=config.max_concurrent_rpcs,
     )
     register(server)
     health_servicer = health.HealthServicer(experimental_non_blocking=True)
