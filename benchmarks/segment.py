@@ -121,6 +121,7 @@ def run(n_scenes: int, objects: str | None, seed0: int, out_dir=RESULTS) -> dict
                 "iou": 0.0,
                 "grounded": False,
                 "category_ok": False,
+                "shape_category_ok": False,
                 "server_ms": res.results[0].timings.seconds["total"] * 1e3,
             }
             pred = np.zeros_like(gt)
@@ -131,6 +132,8 @@ def run(n_scenes: int, objects: str | None, seed0: int, out_dir=RESULTS) -> dict
                 ids, counts = np.unique(f.seg[pred], return_counts=True)
                 rec["grounded"] = bool(len(ids) and ids[np.argmax(counts)] == tgt.body)
                 rec["category_ok"] = inst.category == tgt.category
+                shape = dict(inst.shape_category_scores)
+                rec["shape_category_ok"] = bool(shape) and max(shape, key=shape.get) == tgt.category
             recs.append(rec)
             if len(samples[level]) < 4 and i % 7 == 0:
                 samples[level].append((_overlay(f.rgb, pred, gt), f"{prompt} IoU {rec['iou']:.2f}"))
@@ -141,6 +144,9 @@ def run(n_scenes: int, objects: str | None, seed0: int, out_dir=RESULTS) -> dict
             "median_iou": float(np.median(iou)) if iou else float("nan"),
             "grounding_accuracy": float(np.mean([r["grounded"] for r in recs])) if recs else 0,
             "category_accuracy": float(np.mean([r["category_ok"] for r in recs])) if recs else 0,
+            "shape_category_accuracy": float(np.mean([r["shape_category_ok"] for r in recs]))
+            if recs
+            else 0,
             "mean_visible_fraction": float(np.mean([r["visible_fraction"] for r in recs])),
             "by_category_iou": {
                 c: float(np.mean([r["iou"] for r in recs if r["category"] == c]))
@@ -189,9 +195,13 @@ def run(n_scenes: int, objects: str | None, seed0: int, out_dir=RESULTS) -> dict
                 "median_iou",
                 "grounding_accuracy",
                 "category_accuracy",
+                "shape_category_accuracy",
                 "mean_visible_fraction",
             ],
         ),
+        "",
+        "category_accuracy: the category the service returns (shape classifier and the prompt's "
+        "category words together); shape_category_accuracy: the shape classifier alone.",
         "",
         "Latency through gRPC on loopback, 640x480, with point clouds (ms):",
         "",
@@ -235,7 +245,9 @@ def _save_png(samples: dict, path) -> None:
 
 def train_classifier(n_scenes: int, seed0: int = 500_000) -> dict:
     """Render ``n_scenes`` executor scenes of *train*-split procedural objects, describe every
-    object's ground-truth mask and refit the category MLP (``category_model.pt``)."""
+    object's ground-truth mask and every region the segmenter itself proposes (labelled with the
+    object it mostly covers, kept when IoU >= 0.5: the masks the classifier will see in
+    clutter, cut by occluders), and refit the category MLP (``category_model.pt``)."""
     from scgrasp.objects import CATEGORIES, open_catalog
     from services.executor.camera import Camera
     from services.executor.scene import (
@@ -246,14 +258,18 @@ def train_classifier(n_scenes: int, seed0: int = 500_000) -> dict:
         render_scene,
     )
     from services.executor.world import World
-    from services.segment.backends import _world_points, make_proposal
+    from services.segment.backends import GeometricBackend, _world_points, make_proposal
     from services.segment.category_model import train
     from services.segment.grounding import srgb_to_lab
 
     world, cam = World(), Camera()
     builder = SceneBuilder(world, cam, source=catalog_source(open_catalog(None, "train")))
+    backend = GeometricBackend()
     feats, labels = [], []
+    t0 = time.monotonic()
     for i in range(n_scenes):
+        if i % 25 == 0:
+            print(f"scene {i}/{n_scenes}: {len(feats)} regions, {time.monotonic() - t0:.0f} s")
         layout = ("random", "A", "B", "random")[i % 4]
         spec = SceneSpec(
             seed0 + i, layout, LEVELS[(i // 4) % 3], target=(i % 2 if layout == "A" else None)
@@ -274,6 +290,16 @@ def train_classifier(n_scenes: int, seed0: int = 500_000) -> dict:
             if p is not None:
                 feats.append(p.features)
                 labels.append(CATEGORIES.index(o.category))
+        by_body = {o.body: o for o in scene.objects}
+        for p in backend.propose(fr):
+            ids, counts = np.unique(seg[p.mask], return_counts=True)
+            body = int(ids[np.argmax(counts)])
+            if body not in by_body:
+                continue
+            gt = seg == body
+            if (p.mask & gt).sum() / max((p.mask | gt).sum(), 1) >= 0.5:
+                feats.append(p.features)
+                labels.append(CATEGORIES.index(by_body[body].category))
     world.close()
     return train(np.array(feats), np.array(labels), hidden=32, epochs=800, weight_decay=1e-3)
 
@@ -286,6 +312,10 @@ def summary_keys(per_level: dict, lat: dict) -> dict:
         "grounding_accuracy": sum(v["grounding_accuracy"] * v["scenes"] for v in per_level.values())
         / max(n, 1),
         "category_accuracy": sum(v["category_accuracy"] * v["scenes"] for v in per_level.values())
+        / max(n, 1),
+        "shape_category_accuracy": sum(
+            v["shape_category_accuracy"] * v["scenes"] for v in per_level.values()
+        )
         / max(n, 1),
         "latency_ms_p50": lat["frame_ms"]["p50"],
         "batch8_ms_p50": lat["batch8_ms"]["p50"],

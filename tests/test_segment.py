@@ -16,6 +16,7 @@ from scgrasp.api.v1 import segment_pb2_grpc
 from scgrasp.server import ServerConfig
 from scgrasp.server.runner import channel_options
 from scgrasp.types import Camera, CameraIntrinsics, RGBDFrame
+from services.segment.core import fuse_category
 from services.segment.grounding import Grounder
 from services.segment.server import SegmentConfig, start
 
@@ -96,6 +97,7 @@ def test_paper_prompts_pick_the_targets(stub, scenes):
             iou = (mask & gt).sum() / (mask | gt).sum()
             assert iou > 0.8, f"{layout} {pr.prompt!r}: IoU {iou:.3f}"
             assert inst.category == obj.category, f"{pr.prompt!r}: {inst.category}"
+            assert set(inst.shape_category_scores) == set(inst.category_scores)
             assert 0 <= inst.score <= 1 and inst.matched_phrase
             cloud = convert.from_cloud(inst.cloud, "cloud")
             assert len(cloud.points) > 50 and cloud.frame == "world"
@@ -166,3 +168,13 @@ def test_grounding_parses_synonyms_and_instance_words():
     assert g.parse("gray bowl").colors == ("grey",)
     assert g.parse("red bwol").category == "bowl"  # typo
     assert g.parse("zzz qqq").unknown == ("zzz", "qqq")
+
+
+def test_a_category_the_prompt_names_outweighs_an_unsure_shape():
+    shape = {"apple": 0.05, "bottle": 0.6, "bowl": 0.05, "box": 0.05, "can": 0.2, "hammer": 0.05}
+    fused = fuse_category(shape, "can")  # "soda can"
+    assert max(fused, key=fused.get) == "can" and fused["can"] > 0.9
+    assert abs(sum(fused.values()) - 1) < 1e-6
+    assert fuse_category(shape, None) == shape  # "the red one": the shape decides
+    sure = {**{c: 1e-4 for c in shape}, "bottle": 0.9995}
+    assert max(fuse_category(sure, "can"), key=fuse_category(sure, "can").get) == "bottle"

@@ -39,11 +39,12 @@ class Instance:
         box: (x0, y0, x1, y1) pixel box, half-open [x0, x1) x [y0, y1).
         score: how well it matches the prompt, [0, 1].
         matched_phrase: the words of the prompt that grounded it.
-        category: inferred category, one of ``CATEGORIES``.
+        category: inferred category, one of ``CATEGORIES`` (``fuse_category``).
         category_confidence: probability of ``category``.
-        category_scores: {category: probability}.
+        category_scores: {category: probability}, shape and prompt together.
         points: (N, 3) float32 world-frame partial cloud (masked depth, outliers removed).
         colors: (N, 3) uint8 colours of ``points``.
+        shape_category_scores: {category: probability} from the shape classifier alone.
     """
 
     mask: np.ndarray
@@ -55,6 +56,27 @@ class Instance:
     category_scores: dict[str, float]
     points: np.ndarray
     colors: np.ndarray
+    shape_category_scores: dict[str, float]
+
+
+PROMPT_CATEGORY_PRIOR = 0.95  # a category the prompt names; the rest share what is left
+
+
+def fuse_category(shape: dict[str, float], named: str | None) -> dict[str, float]:
+    """P(category | shape, prompt) ∝ P(category | shape) · P(category | prompt).
+
+    A prompt that names or implies a category ("soda can", "pringles", "mallet") is strong
+    evidence: the user knows what they asked for. The shape overrides it only when it is all but
+    certain (the named category under 1/95 of another's probability)."""
+    if named is None or named not in CATEGORIES:
+        return {c: float(shape.get(c, 0.0)) for c in CATEGORIES}
+    rest = (1.0 - PROMPT_CATEGORY_PRIOR) / (len(CATEGORIES) - 1)
+    w = {
+        c: max(float(shape.get(c, 0.0)), 1e-6) * (PROMPT_CATEGORY_PRIOR if c == named else rest)
+        for c in CATEGORIES
+    }
+    total = sum(w.values())
+    return {c: v / total for c, v in w.items()}
 
 
 @dataclass(frozen=True)
@@ -155,7 +177,8 @@ class Segmenter:
             s, p = scores[int(i)], props[int(i)]
             if s.score < self.min_score:
                 break
-            cat = max(p.category_scores, key=p.category_scores.get)
+            fused = fuse_category(p.category_scores, parsed.category)
+            cat = max(fused, key=fused.get)
             pts = p.points if with_cloud else np.zeros((0, 3), np.float32)
             cols = p.colors if with_cloud else np.zeros((0, 3), np.uint8)
             out.append(
@@ -165,10 +188,11 @@ class Segmenter:
                     float(s.score),
                     s.phrase,
                     cat,
-                    float(p.category_scores[cat]),
-                    {c: float(p.category_scores.get(c, 0.0)) for c in CATEGORIES},
+                    float(fused[cat]),
+                    fused,
                     pts,
                     cols,
+                    {c: float(p.category_scores.get(c, 0.0)) for c in CATEGORIES},
                 )
             )
         if not out:

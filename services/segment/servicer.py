@@ -35,6 +35,7 @@ def instance_pb(inst: Instance, with_cloud: bool) -> pb.Instance:
         category=inst.category,
         category_confidence=inst.category_confidence,
         category_scores=inst.category_scores,
+        shape_category_scores=inst.shape_category_scores,
     )
     if with_cloud:
         msg.cloud.CopyFrom(convert.to_cloud(PointCloud(inst.points, None, inst.colors, "world")))
