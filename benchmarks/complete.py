@@ -291,7 +291,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--objects", default=None, help="a <category>/<name>.* mesh folder")
     ap.add_argument("--hypotheses", type=int, default=4)
     ap.add_argument("--ddim-steps", type=int, default=10)
-    ap.add_argument("--refine-steps", type=int, default=0, help="test-time latent refinement")
+    d = InferenceConfig()
+    ap.add_argument("--refine-steps", type=int, default=d.refine_steps, help="test-time refinement")
+    ap.add_argument("--refine-space", default=d.refine_space, choices=["latent", "planes"])
+    ap.add_argument("--refine-lr", type=float, default=d.refine_lr)
+    ap.add_argument("--refine-queries", type=int, default=d.refine_queries)
     ap.add_argument("--template-shapes", type=int, default=50)
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     ap.add_argument("--no-batch", action="store_true", help="skip the batch-size measurement")
@@ -312,7 +316,12 @@ def main(argv: list[str] | None = None) -> int:
         a.checkpoints,
         max_loaded=len(cats),
         config=InferenceConfig(
-            hypotheses=a.hypotheses, ddim_steps=a.ddim_steps, refine_steps=a.refine_steps
+            hypotheses=a.hypotheses,
+            ddim_steps=a.ddim_steps,
+            refine_steps=a.refine_steps,
+            refine_space=a.refine_space,
+            refine_lr=a.refine_lr,
+            refine_queries=a.refine_queries,
         ),
     )
     have = set(registry.categories()) & set(cats)
@@ -475,6 +484,9 @@ def main(argv: list[str] | None = None) -> int:
             "hypotheses": a.hypotheses,
             "ddim_steps": a.ddim_steps,
             "refine_steps": a.refine_steps,
+            "refine_space": a.refine_space,
+            "refine_lr": a.refine_lr,
+            "refine_queries": a.refine_queries,
             "threads": a.threads,
             "checkpoints": a.checkpoints,
             "objects": a.objects or "procedural test split",

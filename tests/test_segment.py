@@ -178,3 +178,40 @@ def test_a_category_the_prompt_names_outweighs_an_unsure_shape():
     assert fuse_category(shape, None) == shape  # "the red one": the shape decides
     sure = {**{c: 1e-4 for c in shape}, "bottle": 0.9995}
     assert max(fuse_category(sure, "can"), key=fuse_category(sure, "can").get) == "bottle"
+
+
+def test_fast_segmenter_helpers_match_their_plain_versions():
+    """The vectorised helpers of ``GeometricBackend`` compute exactly what the plain whole-image
+    versions do (the category model is trained on features of their output)."""
+    from services.segment import backends as be
+    from services.segment.grounding import srgb_to_lab
+
+    rng = np.random.default_rng(0)
+    h, w = 37, 41
+    rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    assert np.array_equal(be._lab(rgb), srgb_to_lab(rgb))
+    # normals at some pixels == np.cross of the whole image's central differences
+    pts = rng.normal(size=(h, w, 3)).astype(np.float32)
+    idx = np.flatnonzero(rng.random((h, w)) < 0.3)
+    du, dv = np.full_like(pts, np.nan), np.full_like(pts, np.nan)
+    du[:, 2:-2] = pts[:, 4:] - pts[:, :-4]
+    dv[2:-2] = pts[4:] - pts[:-4]
+    n = np.cross(du, dv)
+    ref = (n / np.linalg.norm(n, axis=-1, keepdims=True)).reshape(-1, 3)[idx].T
+    assert np.array_equal(be._normals(pts, idx), ref, equal_nan=True)
+    # 4-neighbour pairs == brute force
+    a, b = be._neighbour_pairs(idx, w)
+    on = set(idx.tolist())
+    want = {(i, i + 1) for i in on if i % w != w - 1 and i + 1 in on}
+    want |= {(i, i + w) for i in on if i + w in on}
+    assert set(zip(idx[a].tolist(), idx[b].tolist(), strict=True)) == want
+    # radius outliers: the dense voxel grid == the sorted voxel keys
+    cloud = np.concatenate([rng.normal(0, 0.01, (2000, 3)), rng.uniform(-0.3, 0.3, (50, 3))])
+    cloud = cloud.astype(np.float32)
+    dense = be._radius_outliers(cloud, 0.01, 4)
+    assert np.array_equal(dense, be._radius_outliers(cloud, 0.01, 4, max_cells=0))
+    assert dense[:2000].all() and (~dense[2000:]).sum() >= 45  # the blob stays, strays go
+    # relabelling
+    assert be._compact(np.array([5, -1, 2, 5, 9, 2])).tolist() == [1, -1, 0, 1, 2, 0]
+    joined = be._join(np.array([0, 1, 2, 3, -1]), 4, np.array([3]), np.array([1]))
+    assert joined.tolist() == [0, 1, 2, 1, -1]

@@ -73,13 +73,19 @@ class InferenceConfig:
     surface_scale_m: float = 0.003
     free_scale: float = 0.1
     surface_samples: int = 2048
-    # test-time refinement of the chosen latent (diffusion mode): Adam on the standardised
-    # latent, loss = mean |SDF| at the observed points + free_weight * mean relu(-SDF) at the
-    # free-space probes + prior * mean squared change of the latent
+    # test-time refinement of the chosen hypothesis (diffusion mode): Adam on the standardised
+    # latent ("latent": every step decodes it through the VAE) or directly on the triplane and
+    # global code it decodes to ("planes": the VAE runs once; cheaper per step), loss = mean
+    # |SDF| at the observed points + free_weight * mean relu(-SDF) at the free-space probes +
+    # prior * mean squared change of what is optimised
+    # (benchmarks/results/complete_refine.md: on bottle and hammer at normal clutter, 10 steps in
+    # triplane space cut the Chamfer by a fifth to two fifths for ~70 ms CPU)
     refine_steps: int = 0
-    refine_lr: float = 0.05
+    refine_space: str = "planes"
+    refine_lr: float = 0.1
     refine_free_weight: float = 1.0
     refine_prior: float = 1e-4
+    refine_queries: int = 768  # every k-th of the scoring queries, at most this many
     keep_component_fraction: float = 0.2  # keep pieces with >= this fraction of the largest area
     icp: bool = True
     icp_max_distance_m: float = 0.01
@@ -492,6 +498,10 @@ class Completer:
             q[i, : len(it.queries)] = torch.as_tensor(it.queries, dtype=torch.float32)
             on[i, : it.n_surface] = 1.0
             free[i, it.n_surface : len(it.queries)] = 1.0
+        stride = max(1, math.ceil(width / cfg.refine_queries))
+        q, on, free = q[:, ::stride], on[:, ::stride], free[:, ::stride]
+        if cfg.refine_space == "planes":
+            return self._refine_planes(q, on, free, *m.vae.decode(z))
         x0 = ((z - d.latent_mean) / d.latent_std).detach()
         x = x0.clone().requires_grad_(True)
         opt = torch.optim.Adam([x], lr=cfg.refine_lr)
@@ -509,6 +519,37 @@ class Completer:
                 x.grad = torch.autograd.grad(loss, [x])[0]
                 opt.step()
         return m.vae.decode(x.detach() * d.latent_std + d.latent_mean)
+
+    def _refine_planes(
+        self,
+        q: torch.Tensor,
+        on: torch.Tensor,
+        free: torch.Tensor,
+        planes0: torch.Tensor,
+        g0: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``_refine`` in triplane space: the features the decoder reads move, from where the
+        diffusion sample put them, only as far as the observation asks."""
+        cfg, m = self.config, self.model
+        planes0, g0 = planes0.detach(), g0.detach()
+        scale = float(planes0.abs().mean().clamp_min(1e-6))
+        planes = planes0.clone().requires_grad_(True)
+        g = g0.clone().requires_grad_(True)
+        opt = torch.optim.Adam([planes, g], lr=cfg.refine_lr * scale)
+        with torch.enable_grad():
+            for _ in range(cfg.refine_steps):
+                sdf = m.sdf(planes, g, q)
+                loss = (
+                    (sdf.abs() * on).sum(1) / on.sum(1)
+                    + cfg.refine_free_weight
+                    * (F.relu(-sdf) * free).sum(1)
+                    / free.sum(1).clamp_min(1.0)
+                    + cfg.refine_prior * ((planes - planes0) / scale).pow(2).flatten(1).mean(1)
+                ).sum()
+                gp, gg = torch.autograd.grad(loss, [planes, g])
+                planes.grad, g.grad = gp, gg
+                opt.step()
+        return planes.detach(), g.detach()
 
     def _mesh(self, it: _Item, grid: np.ndarray, origin: np.ndarray, spacing: float, timings: dict):
         """Marching cubes, world frame, ICP alignment, surface samples -> result (or an error)."""

@@ -1,7 +1,7 @@
 """Complete service entry point.
 
     python -m services.complete.server --port N [--categories apple,bottle] [--checkpoints DIR]
-        [--max-loaded 4] [--hypotheses 4] [--ddim-steps 10] [--refine-steps 0] [--threads 1]
+        [--max-loaded 4] [--hypotheses 4] [--ddim-steps 10] [--refine-steps 10] [--threads 1]
         [--preload] [--config YAML]
 
 Health is SERVING as soon as the server is up: models load lazily on a category's first request
@@ -39,7 +39,9 @@ class CompleteConfig(BaseModel):
     hypotheses: int = Field(4, ge=1, le=16, description="default hypotheses per item")
     ddim_steps: int = Field(10, ge=1, le=200, description="DDIM steps per sample")
     resolution: int = Field(65, ge=17, le=257, description="default marching-cubes grid")
-    refine_steps: int = Field(0, ge=0, le=200, description="test-time latent refinement steps")
+    refine_steps: int = Field(
+        InferenceConfig.refine_steps, ge=0, le=200, description="test-time refinement steps"
+    )
     torch_threads: int | None = Field(None, ge=1, description="torch intra-op threads")
     preload: bool = Field(False, description="load the models before reporting SERVING")
 
@@ -96,7 +98,7 @@ def parse_config(argv: list[str] | None = None) -> CompleteConfig:
     parser.add_argument("--hypotheses", type=int, help="default hypotheses per item")
     parser.add_argument("--ddim-steps", type=int, help="DDIM steps")
     parser.add_argument("--resolution", type=int, help="default marching-cubes grid")
-    parser.add_argument("--refine-steps", type=int, help="latent refinement steps (default 0)")
+    parser.add_argument("--refine-steps", type=int, help="test-time refinement steps (default 10)")
     parser.add_argument("--threads", type=int, help="torch intra-op threads")
     parser.add_argument("--preload", action="store_true", help="load models before SERVING")
     args = parser.parse_args(argv)

@@ -49,7 +49,7 @@ from scipy.sparse.csgraph import connected_components
 
 from scgrasp.objects.model import CATEGORIES
 from scgrasp.types import Camera, CameraIntrinsics, RGBDFrame
-from services.segment.grounding import srgb_to_lab
+from services.segment.grounding import _linear_to_lab, srgb_to_lab
 
 #: The committed category classifier, next to this file.
 CATEGORY_MODEL_PATH = Path(__file__).with_name("category_model.pt")
@@ -170,68 +170,116 @@ def _world_points(frame: RGBDFrame) -> tuple[np.ndarray, np.ndarray]:
     return cam @ m[:3, :3].T + m[:3, 3], valid
 
 
-def _normals(pts: np.ndarray, step: int = 2) -> np.ndarray:
-    """(H, W, 3) unit normals from central differences ``step`` pixels apart (NaN where
-    undefined), oriented towards +z world (up) on average is not assumed: sign is arbitrary."""
-    du = np.full_like(pts, np.nan)
-    dv = np.full_like(pts, np.nan)
-    du[:, step:-step] = pts[:, 2 * step :] - pts[:, : -2 * step]
-    dv[step:-step] = pts[2 * step :] - pts[: -2 * step]
-    n = np.cross(du, dv)
-    norm = np.linalg.norm(n, axis=-1, keepdims=True)
+def _lab(rgb: np.ndarray) -> np.ndarray:
+    """``srgb_to_lab`` of uint8 colours, the sRGB linearisation read from a 256-entry table
+    (the same float32 values, without the per-pixel power)."""
+    if rgb.dtype != np.uint8:
+        return srgb_to_lab(rgb)
+    return _linear_to_lab(_SRGB_LINEAR[rgb])
+
+
+def _srgb_linear_table() -> np.ndarray:
+    c = np.arange(256, dtype=np.float32) / 255.0
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+_SRGB_LINEAR = _srgb_linear_table()
+
+
+def _normals(pts: np.ndarray, idx: np.ndarray, step: int = 2) -> np.ndarray:
+    """(3, len(idx)) unit normals at the flat pixel indices ``idx`` of the (H, W, 3) points,
+    from central differences ``step`` pixels apart (NaN where undefined; the sign is arbitrary).
+    Only the foreground pixels need normals: computing them there alone is ~7x cheaper, and
+    component rows keep the arithmetic contiguous (the same float32 operations as ``np.cross``
+    and ``np.linalg.norm``)."""
+    h, w = pts.shape[:2]
+    flat = pts.reshape(-1, 3).T
+    v, u = np.divmod(idx, w)
+    inside = (u >= step) & (u < w - step) & (v >= step) & (v < h - step)
+    i = idx[inside]
+    du = flat[:, i + step] - flat[:, i - step]
+    dv = flat[:, i + step * w] - flat[:, i - step * w]
+    n = np.stack(
+        [
+            du[1] * dv[2] - du[2] * dv[1],
+            du[2] * dv[0] - du[0] * dv[2],
+            du[0] * dv[1] - du[1] * dv[0],
+        ]
+    )
+    out = np.full((3, len(idx)), np.nan, np.float32)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return n / norm
+        out[:, inside] = n / np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    return out
 
 
-class _UnionFind:
-    def __init__(self, n: int):
-        self.p = np.arange(n)
-
-    def find(self, a: int) -> int:
-        p = self.p
-        while p[a] != a:
-            p[a] = p[p[a]]
-            a = p[a]
-        return int(a)
-
-    def union(self, a: int, b: int) -> None:
-        ra, rb = self.find(a), self.find(b)
-        if ra != rb:
-            self.p[max(ra, rb)] = min(ra, rb)
+def _neighbour_pairs(idx: np.ndarray, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (a, b) into the sorted flat pixel indices ``idx`` of every right and down
+    4-neighbour pair with both pixels in ``idx`` (a the left / upper pixel)."""
+    right = np.flatnonzero((np.diff(idx) == 1) & (idx[:-1] % w != w - 1))
+    below = np.minimum(np.searchsorted(idx, idx + w), len(idx) - 1)
+    down = np.flatnonzero(idx[below] == idx + w)
+    return np.concatenate([right, down]), np.concatenate([right + 1, below[down]])
 
 
-def _pair_stats(labels: np.ndarray, ok: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Shared-boundary statistics of labelled regions over 4-neighbour pixel pairs.
+def _colour_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Shading-tolerant Lab distance (L weighted by 0.5) of (..., 3) colours."""
+    return np.sqrt(
+        (0.5 * (a[..., 0] - b[..., 0])) ** 2
+        + (a[..., 1] - b[..., 1]) ** 2
+        + (a[..., 2] - b[..., 2]) ** 2
+    )
+
+
+def _pair_stats(
+    labels: np.ndarray, pairs: tuple[np.ndarray, np.ndarray, np.ndarray], n: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Shared-boundary statistics of labelled regions over 4-neighbour pixel pairs, as a sparse
+    list of the touching region pairs (a dense (n, n) matrix costs more than the ~500 graph
+    fragments need).
 
     Args:
-        labels: (H, W) int, -1 = none.
-        ok: (H, W, 2) bool: is the right (0) / down (1) neighbour pair depth-continuous.
+        labels: (N,) int labels of the foreground pixels, -1 = none.
+        pairs: (a, b, cont): positions into ``labels`` of the neighbour pairs and whether each
+            pair is depth-continuous.
         n: number of labels.
 
     Returns:
-        (n, n) int counts of boundary pairs and (n, n) int counts of continuous ones (symmetric).
+        (i, j, total, cont): the touching region pairs i < j (sorted), the number of their
+        boundary pixel pairs and of the depth-continuous ones.
     """
-    keys, conts = [], []
-    for axis, (a, b) in enumerate(
-        [(labels[:, :-1], labels[:, 1:]), (labels[:-1, :], labels[1:, :])]
-    ):
-        o = ok[:, :-1, 0] if axis == 0 else ok[:-1, :, 1]
-        sel = (a >= 0) & (b >= 0) & (a != b)
-        keys.append(a[sel].astype(np.int64) * n + b[sel])
-        conts.append(o[sel])
-    k = np.concatenate(keys)
-    c = np.concatenate(conts)
-    total = np.bincount(k, minlength=n * n).reshape(n, n)
-    cont = np.bincount(k, weights=c.astype(np.float64), minlength=n * n).reshape(n, n)
-    cont = cont.astype(np.int64)
-    return total + total.T, cont + cont.T
+    a, b, c = pairs
+    la, lb = labels[a], labels[b]
+    sel = (la >= 0) & (lb >= 0) & (la != lb)
+    la, lb = la[sel].astype(np.int64), lb[sel].astype(np.int64)
+    key, inv = np.unique(np.minimum(la, lb) * n + np.maximum(la, lb), return_inverse=True)
+    total = np.bincount(inv, minlength=len(key))
+    cont = np.bincount(inv[c[sel]], minlength=len(key))
+    return key // n, key % n, total, cont
 
 
-def _relabel(labels: np.ndarray, uf: _UnionFind) -> np.ndarray:
-    n = len(uf.p)
-    roots = np.array([uf.find(i) for i in range(n)])
-    out = np.where(labels >= 0, roots[np.maximum(labels, 0)], -1).astype(np.int32)
+def _join(labels: np.ndarray, n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """``labels`` (-1 kept) with the label pairs (i, j) merged transitively, renumbered 0..K-1
+    in the order of each group's smallest label (one sparse connected-components call instead of
+    a Python union-find)."""
+    g = coo_matrix((np.ones(len(i), np.int8), (i, j)), shape=(n, n))
+    _, comp = connected_components(g, directed=False)
+    out = np.where(labels >= 0, comp[np.maximum(labels, 0)], -1).astype(np.int32)
     return _compact(out)
+
+
+def _region_stats(labels, lab, height):
+    """(n, area (n,), mean Lab (n, 3), max height (n,)) of (N,) labels (-1 = none) over (N, 3)
+    Lab and (N,) heights. Bin 0 collects the unlabelled pixels (no masked copies)."""
+    n = int(labels.max()) + 1
+    l1 = labels + 1
+    area = np.bincount(l1, minlength=n + 1)[1:]
+    mean_lab = (
+        np.stack([np.bincount(l1, weights=lab[:, i], minlength=n + 1)[1:] for i in range(3)], 1)
+        / np.maximum(area, 1)[:, None]
+    )
+    max_h = np.full(n + 1, -np.inf)
+    np.maximum.at(max_h, l1, np.nan_to_num(height).astype(np.float64))
+    return n, area, mean_lab, max_h[1:]
 
 
 class GeometricBackend(SegmentBackend):
@@ -279,17 +327,16 @@ class GeometricBackend(SegmentBackend):
             return frame, (0, 0)
         v0, v1 = max(0, rows[0] - pad), min(h, rows[-1] + pad + 1)
         u0, u1 = max(0, cols[0] - pad), min(w, cols[-1] + pad + 1)
-        intr = CameraIntrinsics(u1 - u0, v1 - v0, k.fx, k.fy, k.cx - u0, k.cy - v0)
-        cam = Camera(intr, frame.camera.camera_to_world, frame.camera.name)
-        sub = RGBDFrame(
-            frame.rgb[v0:v1, u0:u1], frame.depth[v0:v1, u0:u1], cam, frame.stamp_s, frame.frame_id
-        )
-        return sub, (int(v0), int(u0))
+        return _cut(frame, (slice(v0, v1), slice(u0, u1))), (int(v0), int(u0))
 
     def label_regions(self, frame: RGBDFrame) -> tuple[np.ndarray, dict]:
         """(H, W) int32 region labels (-1 = table/background/unknown) and intermediates
         ({"points", "valid", "lab", "height", "timings"}) of ``frame`` (call ``crop`` first
-        for speed)."""
+        for speed).
+
+        The graph and the merging work on the foreground pixels only (flat index ``idx``, about
+        a seventh of the crop): per-pixel arrays are (N,) / (N, 3) vectors over ``idx`` and
+        neighbour relations are the explicit pair lists of ``_neighbour_pairs``."""
         p = self.params
         timings: dict[str, float] = {}
         t = time.perf_counter()
@@ -297,261 +344,216 @@ class GeometricBackend(SegmentBackend):
         z = pts[..., 2]
         table_z = p.table_z
         if p.refine_table:
-            near = valid & (np.abs(z - table_z) < 0.015)
-            if near.sum() > 500:
-                table_z = float(np.median(z[near][:: max(1, int(near.sum()) // 20000)]))
+            near = np.flatnonzero(valid & (np.abs(z - table_z) < 0.015))
+            if len(near) > 500:
+                table_z = float(np.median(z.ravel()[near[:: max(1, len(near) // 20000)]]))
         height = z - table_z
         fg = valid & (height > p.min_height) & (height < p.max_height)
-        depth = frame.depth
-        lab = srgb_to_lab(frame.rgb)
+        lab = _lab(frame.rgb)
         timings["points"] = time.perf_counter() - t
 
         # --- pixel graph -------------------------------------------------------------------
         t = time.perf_counter()
-        nrm = _normals(pts)
         h, w = z.shape
-        ok = np.zeros((h, w, 2), bool)  # depth-continuous neighbour pairs (any colour)
-        keep = np.zeros((h, w, 2), bool)  # graph edges
-        zs = np.where(valid, depth, 0.0)
-        for axis in (0, 1):
-            if axis == 0:
-                a, b = np.s_[:, :-1], np.s_[:, 1:]
-            else:
-                a, b = np.s_[:-1, :], np.s_[1:, :]
-            d3 = np.linalg.norm(pts[a] - pts[b], axis=-1)
-            thr = p.edge_dist + p.edge_dist_z * np.minimum(zs[a], zs[b])
-            cont = d3 < thr
-            ok[(*a, axis)] = cont
-            cosn = np.abs(np.sum(nrm[a] * nrm[b], axis=-1))
-            crease = cosn < p.normal_cos  # NaN compares False: no crease where undefined
-            dc = np.sqrt(
-                (0.5 * (lab[a][..., 0] - lab[b][..., 0])) ** 2
-                + (lab[a][..., 1] - lab[b][..., 1]) ** 2
-                + (lab[a][..., 2] - lab[b][..., 2]) ** 2
-            )
-            keep[(*a, axis)] = cont & ~crease & (dc < p.edge_color) & fg[a] & fg[b]
-        idx = np.full((h, w), -1, np.int64)
-        fg_idx = np.flatnonzero(fg)
-        idx.ravel()[fg_idx] = np.arange(len(fg_idx))
-        rows, cols = [], []
-        for axis in (0, 1):
-            if axis == 0:
-                a, b = np.s_[:, :-1], np.s_[:, 1:]
-            else:
-                a, b = np.s_[:-1, :], np.s_[1:, :]
-            k = keep[(*a, axis)]
-            rows.append(idx[a][k])
-            cols.append(idx[b][k])
-        r = np.concatenate(rows)
-        c = np.concatenate(cols)
-        n = len(fg_idx)
+        aux = {"points": pts, "valid": valid, "lab": lab, "timings": timings, "height": height}
         labels = np.full((h, w), -1, np.int32)
+        idx = np.flatnonzero(fg)
+        n = len(idx)
         if n == 0:
             timings["graph"] = time.perf_counter() - t
-            return labels, {"points": pts, "valid": valid, "lab": lab, "timings": timings}
-        g = coo_matrix((np.ones(len(r), np.int8), (r, c)), shape=(n, n))
+            return labels, aux
+        # component-first (3, N) copies: the per-pair arithmetic runs on contiguous rows
+        fpts = pts.reshape(-1, 3).T[:, idx]
+        flab = lab.reshape(-1, 3).T[:, idx]
+        fheight = height.ravel()[idx]
+        fz = frame.depth[fg]
+        nrm = _normals(pts, idx)
+        a, b = _neighbour_pairs(idx, w)
+        d = fpts[:, a] - fpts[:, b]
+        d3 = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        cont = d3 < p.edge_dist + p.edge_dist_z * np.minimum(fz[a], fz[b])  # no discontinuity
+        cosn = np.abs(nrm[0, a] * nrm[0, b] + nrm[1, a] * nrm[1, b] + nrm[2, a] * nrm[2, b])
+        crease = cosn < p.normal_cos  # NaN compares False: no crease where undefined
+        keep = cont & ~crease & (_colour_dist(flab[:, a].T, flab[:, b].T) < p.edge_color)
+        g = coo_matrix((np.ones(int(keep.sum()), np.int8), (a[keep], b[keep])), shape=(n, n))
         _, comp = connected_components(g, directed=False)
-        labels.ravel()[fg_idx] = comp
         timings["graph"] = time.perf_counter() - t
 
         # --- region merging ----------------------------------------------------------------
         t = time.perf_counter()
-        labels = self._merge(labels, ok, lab, pts, depth, height)
+        flab, fpts = flab.T, fpts.T  # (N, 3) views
+        fl = self._merge(comp.astype(np.int32), (a, b, cont), flab, fpts, fheight)
+        fl = self._merge_occluded(fl, flab, fheight, idx, pts, frame.depth)
+        labels.ravel()[idx] = fl
         timings["merge"] = time.perf_counter() - t
         t = time.perf_counter()
-        tsel = valid & (np.abs(height) < 0.003)
+        tsel = np.flatnonzero(valid & (np.abs(height) < 0.003))
         table_lab = (
-            np.median(lab[tsel][:: max(1, int(tsel.sum()) // 5000)], axis=0)
-            if tsel.sum() > 50
+            np.median(lab.reshape(-1, 3)[tsel[:: max(1, len(tsel) // 5000)]], axis=0)
+            if len(tsel) > 50
             else np.array([70.0, 4.0, 23.0], np.float32)
         )
-        labels = self._fill(labels, lab, valid, height, table_lab)
+        if fl.max() >= 0:
+            mean_lab = _region_stats(fl, flab, fheight)[2]
+            labels = self._fill(labels, lab, valid, height, table_lab, mean_lab)
         timings["fill"] = time.perf_counter() - t
-        return labels, {
-            "points": pts,
-            "valid": valid,
-            "lab": lab,
-            "timings": timings,
-            "height": height,
-        }
+        return labels, aux
 
-    def _region_stats(self, labels, lab, height):
-        """(n, area (n,), median-ish mean Lab (n, 3), max height (n,))."""
-        n = int(labels.max()) + 1
-        flat = labels.ravel()
-        sel = flat >= 0
-        lf = flat[sel]
-        area = np.bincount(lf, minlength=n)
-        labf = lab.reshape(-1, 3)[sel]
-        mean_lab = (
-            np.stack([np.bincount(lf, weights=labf[:, i], minlength=n) for i in range(3)], 1)
-            / np.maximum(area, 1)[:, None]
-        )
-        hf = np.nan_to_num(height.ravel()[sel])
-        max_h = np.asarray(ndimage.maximum(hf, lf, index=np.arange(n)), dtype=float).reshape(n)
-        return n, area, mean_lab, max_h
-
-    def _merge(self, labels, ok, lab, pts, depth, height):
+    def _merge(self, labels, pairs, lab, pts, height):
+        """Fragment merging (module docstring, step 4) on the (N,) foreground labels."""
         p = self.params
-        n, area, mean_lab, _ = self._region_stats(labels, lab, height)
-        total, cont = _pair_stats(labels, ok, n)
-        uf = _UnionFind(n)
+        n, area, mean_lab, _ = _region_stats(labels, lab, height)
+        ii, jj, total, cont = _pair_stats(labels, pairs, n)
         big = area >= p.min_area
         # 1) colour/continuity merge of adjacent fragments (shading splits)
-        ii, jj = np.nonzero(np.triu(total, 1))
-        frac = cont[ii, jj] / np.maximum(total[ii, jj], 1)
-        dl = mean_lab[ii] - mean_lab[jj]
-        dc = np.sqrt((0.5 * dl[:, 0]) ** 2 + dl[:, 1] ** 2 + dl[:, 2] ** 2)
-        good = (
-            big[ii]
-            & big[jj]
-            & (frac >= p.merge_continuity)
-            & (cont[ii, jj] >= 4)
-            & (dc < p.merge_color)
-        )
-        for i, j in zip(ii[good].tolist(), jj[good].tolist(), strict=True):
-            uf.union(i, j)
-        # 2) tiny fragments join the neighbour with the most continuous boundary
-        small = np.flatnonzero(~big)
-        if len(small):
-            rows = cont[small].copy()
-            rows[np.arange(len(small)), small] = 0
-            rows[:, ~big] //= 4  # prefer big neighbours
-            j = np.argmax(rows, axis=1)
-            has = rows[np.arange(len(small)), j] > 0
-            for i, jj_ in zip(small[has].tolist(), j[has].tolist(), strict=True):
-                uf.union(i, jj_)
-        labels = _relabel(labels, uf)
+        frac = cont / np.maximum(total, 1)
+        dc = _colour_dist(mean_lab[ii], mean_lab[jj])
+        good = big[ii] & big[jj] & (frac >= p.merge_continuity) & (cont >= 4) & (dc < p.merge_color)
+        # 2) tiny fragments join the neighbour with the most continuous boundary (big neighbours
+        # preferred; ties to the lowest label): per small src, the first of (-val, dst) order
+        src, dst, val = np.r_[ii, jj], np.r_[jj, ii], np.r_[cont, cont]
+        val = np.where(big[dst], val, val // 4)
+        from_small = ~big[src]
+        src, dst, val = src[from_small], dst[from_small], val[from_small]
+        order = np.lexsort((dst, -val, src))
+        best = order[np.diff(src[order], prepend=-1) != 0]
+        best = best[val[best] > 0]
+        join_i, join_j = np.r_[ii[good], src[best]], np.r_[jj[good], dst[best]]
+        labels = _join(labels, n, join_i, join_j)
         # drop fragments still tiny (noise specks)
-        n, area, _, _ = self._region_stats(labels, lab, height)
+        area = np.bincount(labels[labels >= 0], minlength=1)
         labels = np.where((labels >= 0) & (area[np.maximum(labels, 0)] < p.min_area), -1, labels)
         labels = _compact(labels)
-        labels = self._merge_parts(labels, ok, lab, pts, height)
-        labels = self._merge_occluded(labels, lab, pts, depth, height)
-        return labels
+        return self._merge_parts(labels, pairs, lab, pts, height)
 
-    def _merge_parts(self, labels, ok, lab, pts, height):
+    def _merge_parts(self, labels, pairs, lab, pts, height):
         """Hammer heads: a low elongated region touching another low region, continuous."""
         if labels.max() < 1:
             return labels
-        n, _, _, max_h = self._region_stats(labels, lab, height)
-        total, cont = _pair_stats(labels, ok, n)
-        ii, jj = np.nonzero(np.triu(cont, 1))
-        sel = (cont[ii, jj] >= 4) & (cont[ii, jj] / np.maximum(total[ii, jj], 1) >= 0.3)
+        n, _, _, max_h = _region_stats(labels, lab, height)
+        ii, jj, total, cont = _pair_stats(labels, pairs, n)
+        sel = (cont >= 4) & (cont / np.maximum(total, 1) >= 0.3)
         sel &= np.maximum(max_h[ii], max_h[jj]) <= 0.075
         ii, jj = ii[sel], jj[sel]
         if not len(ii):
             return labels
-        slices = ndimage.find_objects(labels + 1)
         shape: dict[int, tuple[float, float]] = {}
 
-        def fp(i):
+        def elongated(i):
             if i not in shape:
-                sl = slices[i]
-                shape[i] = _footprint(pts[sl], labels[sl] == i)
-            return shape[i]
+                shape[i] = _footprint(pts, labels == i)
+            major, minor = shape[i]
+            return major > 2.5 * max(minor, 1e-3) and major > 0.08
 
-        uf = _UnionFind(n)
-        for i, j in zip(ii.tolist(), jj.tolist(), strict=True):
-            el = [fp(k)[0] > 2.5 * max(fp(k)[1], 1e-3) and fp(k)[0] > 0.08 for k in (i, j)]
-            if any(el):
-                uf.union(i, j)
-        return _relabel(labels, uf)
+        pairs_ij = zip(ii.tolist(), jj.tolist(), strict=True)
+        sel = np.array([elongated(i) or elongated(j) for i, j in pairs_ij], bool)
+        return _join(labels, n, ii[sel], jj[sel])
 
-    def _merge_occluded(self, labels, lab, pts, depth, height):
-        """Fragments of one object cut by a nearer occluder."""
+    def _merge_occluded(self, labels, lab, height, idx, pts, depth):
+        """Fragments of one object cut by a nearer occluder (module docstring, step 5), on the
+        (N,) foreground labels at flat pixel indices ``idx`` of the (H, W) ``pts`` / ``depth``.
+        Colour, box-gap and height tests are vectorised over all region pairs first; only the
+        pairs passing them get the boundary-distance and occluder checks."""
         p = self.params
-        n, area, mean_lab, max_h = self._region_stats(labels, lab, height)
+        n, area, mean_lab, max_h = _region_stats(labels, lab, height)
         if n < 2:
             return labels
-        zimg = np.where(np.isfinite(depth), depth, np.inf)
-        cand = [i for i in range(n) if area[i] >= p.min_area]
-        slices = ndimage.find_objects(labels + 1)
+        img = np.full(depth.size, -1, np.int32)
+        img[idx] = labels
+        img = img.reshape(depth.shape)
+        slices = ndimage.find_objects(img + 1)
+        box = np.array([[s[0].start, s[0].stop, s[1].start, s[1].stop] for s in slices])
+        gap_v = np.maximum(box[:, None, 0] - box[None, :, 1], box[None, :, 0] - box[:, None, 1])
+        gap_u = np.maximum(box[:, None, 2] - box[None, :, 3], box[None, :, 2] - box[:, None, 3])
+        hmax = np.maximum(max_h[:, None], max_h[None, :])
+        big = area >= p.min_area
+        test = (
+            np.triu(big[:, None] & big[None, :], 1)
+            & (_colour_dist(mean_lab[:, None], mean_lab[None, :]) <= p.occlusion_color)
+            & (np.maximum(np.maximum(gap_v, gap_u), 0) <= 150)
+            # one object cut in two keeps its height on both sides
+            & (np.abs(max_h[:, None] - max_h[None, :]) <= 0.25 * hmax + 0.015)
+        )
         coords = {}
-        for i in cand:
-            sl = slices[i]
-            m = labels[sl] == i
-            edge = m & ~ndimage.binary_erosion(m)
-            vv, uu = np.nonzero(edge)
-            step = max(1, len(vv) // 200)
-            coords[i] = (vv[::step] + sl[0].start, uu[::step] + sl[1].start)
-        uf = _UnionFind(n)
-        for a_i, i in enumerate(cand):
-            for j in cand[a_i + 1 :]:
-                dl = mean_lab[i] - mean_lab[j]
-                dc = float(np.sqrt((0.5 * dl[0]) ** 2 + dl[1] ** 2 + dl[2] ** 2))
-                if dc > p.occlusion_color:
-                    continue
-                si, sj = slices[i], slices[j]
-                gap_v = max(si[0].start - sj[0].stop, sj[0].start - si[0].stop, 0)
-                gap_u = max(si[1].start - sj[1].stop, sj[1].start - si[1].stop, 0)
-                if max(gap_v, gap_u) > 150:
-                    continue
-                vi, ui = coords[i]
-                vj, uj = coords[j]
-                d2 = (vi[:, None] - vj[None, :]) ** 2 + (ui[:, None] - uj[None, :]) ** 2
-                k = int(np.argmin(d2))
-                a, b = divmod(k, d2.shape[1])
-                gap_px = float(np.sqrt(d2[a, b]))
-                if gap_px < 2 or gap_px > 150:
-                    continue
-                pa, pb = pts[vi[a], ui[a]], pts[vj[b], uj[b]]
-                if not (np.all(np.isfinite(pa)) and np.all(np.isfinite(pb))):
-                    continue
-                if float(np.linalg.norm(pa - pb)) > p.max_occlusion_gap:
-                    continue
-                hi_, hj_ = max_h[i], max_h[j]
-                if abs(hi_ - hj_) > 0.25 * max(hi_, hj_) + 0.015:
-                    continue  # one object cut in two keeps its height on both sides
-                # pixels strictly between: must be a nearer surface (an occluder)
-                t = np.linspace(0, 1, max(int(gap_px), 2) + 1)[1:-1]
-                vv = np.round(vi[a] + (vj[b] - vi[a]) * t).astype(int)
-                uu = np.round(ui[a] + (uj[b] - ui[a]) * t).astype(int)
-                za = zimg[vi[a], ui[a]]
-                zb = zimg[vj[b], uj[b]]
-                zl = za + (zb - za) * t
-                between = labels[vv, uu]
-                if np.any(between == i) or np.any(between == j):
-                    continue
-                inner = zimg[vv, uu]
-                known = np.isfinite(inner)
-                nearer = inner[known] < zl[known] - 0.01
-                if known.sum() >= max(1, 0.5 * len(t)) and np.mean(nearer) > 0.8:
-                    uf.union(i, j)
-        return _relabel(labels, uf)
 
-    def _fill(self, labels, lab, valid, height, table_lab):
+        def boundary(i):
+            if i not in coords:
+                sl = slices[i]
+                m = img[sl] == i
+                vv, uu = np.nonzero(m & ~ndimage.binary_erosion(m))
+                step = max(1, len(vv) // 200)
+                coords[i] = (vv[::step] + sl[0].start, uu[::step] + sl[1].start)
+            return coords[i]
+
+        def zimg(v, u):
+            d = depth[v, u]
+            return np.where(np.isfinite(d), d, np.inf)
+
+        join_i, join_j = [], []
+        for i, j in zip(*np.nonzero(test), strict=True):
+            vi, ui = boundary(i)
+            vj, uj = boundary(j)
+            d2 = (vi[:, None] - vj[None, :]) ** 2 + (ui[:, None] - uj[None, :]) ** 2
+            a, b = divmod(int(np.argmin(d2)), d2.shape[1])
+            gap_px = float(np.sqrt(d2[a, b]))
+            if gap_px < 2 or gap_px > 150:
+                continue
+            pa, pb = pts[vi[a], ui[a]], pts[vj[b], uj[b]]
+            if not (np.all(np.isfinite(pa)) and np.all(np.isfinite(pb))):
+                continue
+            if float(np.linalg.norm(pa - pb)) > p.max_occlusion_gap:
+                continue
+            # pixels strictly between: must be a nearer surface (an occluder)
+            t = np.linspace(0, 1, max(int(gap_px), 2) + 1)[1:-1]
+            vv = np.round(vi[a] + (vj[b] - vi[a]) * t).astype(int)
+            uu = np.round(ui[a] + (uj[b] - ui[a]) * t).astype(int)
+            za = zimg(vi[a], ui[a])
+            zb = zimg(vj[b], uj[b])
+            zl = za + (zb - za) * t
+            between = img[vv, uu]
+            if np.any(between == i) or np.any(between == j):
+                continue
+            inner = zimg(vv, uu)
+            known = np.isfinite(inner)
+            nearer = inner[known] < zl[known] - 0.01
+            if known.sum() >= max(1, 0.5 * len(t)) and np.mean(nearer) > 0.8:
+                join_i.append(i)
+                join_j.append(j)
+        return _join(labels, n, np.array(join_i, int), np.array(join_j, int))
+
+    def _fill(self, labels, lab, valid, height, table_lab, mean_lab):
         """Grow regions into missing-depth pixels (up to ``fill_iterations`` px) and into
         near-table pixels whose colour is the region's and not the table's (bowl floors, rims),
-        keeping only grown pixels connected to their region."""
+        keeping only grown pixels connected to their region.
+
+        Only the few candidate pixels (unlabelled; missing depth, or near-table depth not of
+        the table's colour) get distances and region colours; the nearest region of each comes
+        from one feature transform of the crop."""
         p = self.params
-        n = int(labels.max()) + 1
-        if n <= 0:
-            return labels
-        _, _, mean_lab, _ = self._region_stats(labels, lab, height)
-        hh = np.nan_to_num(height, nan=0.0)
         unl = labels < 0
-        dist, (iv, iu) = ndimage.distance_transform_edt(unl, return_indices=True)
-        near_lbl = labels[iv, iu]
-        d = lab - mean_lab[np.maximum(near_lbl, 0)]
-        dc = np.sqrt((0.5 * d[..., 0]) ** 2 + d[..., 1] ** 2 + d[..., 2] ** 2)
-        dt = lab - table_lab
-        dtab = np.sqrt((0.5 * dt[..., 0]) ** 2 + dt[..., 1] ** 2 + dt[..., 2] ** 2)
-        colour_ok = (dc < p.fill_color) & (dc < dtab)
-        missing = unl & ~valid & (dist <= p.fill_iterations)
-        low = unl & valid & (hh > -0.004) & (hh <= p.min_height) & (dist <= 40) & (dtab > 18)
-        grow = (missing | low) & colour_ok & (near_lbl >= 0)
+        iv, iu = ndimage.distance_transform_edt(unl, return_distances=False, return_indices=True)
+        dtab = _colour_dist(lab, table_lab)
+        low = valid & (height > -0.004) & (height <= p.min_height) & (dtab > 18)
+        vv, uu = np.nonzero(unl & (~valid | low))
+        d2 = (iv[vv, uu] - vv) ** 2 + (iu[vv, uu] - uu) ** 2
+        missing = ~valid[vv, uu]
+        near = np.where(missing, d2 <= p.fill_iterations**2, d2 <= 40**2)
+        vv, uu = vv[near], uu[near]
+        near_lbl = labels[iv[vv, uu], iu[vv, uu]]
+        dc = _colour_dist(lab[vv, uu], mean_lab[near_lbl])
+        grow = (dc < p.fill_color) & (dc < dtab[vv, uu])
         if not grow.any():
             return labels
-        cand = np.where(grow, near_lbl, -1)
-        out = labels.copy()
-        # keep grown pixels 4-connected to their region (same label)
-        both = np.where(labels >= 0, labels, cand)
-        comp, _ = ndimage.label(both >= 0)
+        vv, uu, near_lbl = vv[grow], uu[grow], near_lbl[grow]
+        # keep grown pixels 4-connected to a region
+        both = labels >= 0
+        both[vv, uu] = True
+        comp, _ = ndimage.label(both)
         ok_comp = np.zeros(comp.max() + 1, bool)
-        ok_comp[np.unique(comp[labels >= 0])] = True
-        keep = grow & ok_comp[comp]
-        out[keep] = cand[keep]
+        ok_comp[comp[labels >= 0]] = True
+        keep = ok_comp[comp[vv, uu]]
+        out = labels.copy()
+        out[vv[keep], uu[keep]] = near_lbl[keep]
         return out
 
     # ------------------------------------------------------------------ proposals
@@ -564,14 +566,15 @@ class GeometricBackend(SegmentBackend):
         t = time.perf_counter()
         clf = self._classifier_or_load()
         out = []
-        n = int(labels.max()) + 1
-        for i in range(n):
-            m = labels == i
-            if m.sum() < self.params.min_object_area:
+        # each region is described on the cut of its box (no full-crop mask scans per region)
+        for i, sl in enumerate(ndimage.find_objects(labels + 1)):
+            m = labels[sl] == i if sl is not None else None
+            if m is None or m.sum() < self.params.min_object_area:
                 continue
-            prop = make_proposal(sub, m, aux["points"], aux["lab"], self.params, clf)
+            pts, lab = aux["points"][sl], aux["lab"][sl]
+            prop = make_proposal(_cut(sub, sl), m, pts, lab, self.params, clf)
             if prop is not None:
-                out.append(_uncrop(prop, frame.depth.shape, v0, u0))
+                out.append(_uncrop(prop, frame.depth.shape, v0 + sl[0].start, u0 + sl[1].start))
         timings["describe"] = time.perf_counter() - t
         timings["total"] = time.perf_counter() - t0
         return Proposals(out, timings)
@@ -588,15 +591,22 @@ def _uncrop(prop: Proposal, shape: tuple[int, int], v0: int, u0: int) -> Proposa
     return replace(prop, mask=full, box=(x0 + u0, y0 + v0, x1 + u0, y1 + v0))
 
 
+def _cut(frame: RGBDFrame, sl: tuple[slice, slice]) -> RGBDFrame:
+    """The (row, column) slice ``sl`` of ``frame`` (views), intrinsics shifted."""
+    v0, v1, u0, u1 = sl[0].start, sl[0].stop, sl[1].start, sl[1].stop
+    k = frame.camera.intrinsics
+    intr = CameraIntrinsics(u1 - u0, v1 - v0, k.fx, k.fy, k.cx - u0, k.cy - v0)
+    cam = Camera(intr, frame.camera.camera_to_world, frame.camera.name)
+    return RGBDFrame(frame.rgb[sl], frame.depth[sl], cam, frame.stamp_s, frame.frame_id)
+
+
 def _compact(labels: np.ndarray) -> np.ndarray:
-    """Relabel to 0..K-1 keeping -1."""
-    sel = labels >= 0
-    if not sel.any():
+    """Relabel to 0..K-1 in label order, keeping -1 (a bincount, not a sort)."""
+    if labels.max() < 0:
         return labels
-    _, inv = np.unique(labels[sel], return_inverse=True)
-    out = np.full_like(labels, -1)
-    out[sel] = inv.astype(labels.dtype)
-    return out
+    present = np.bincount(labels.ravel() + 1)[1:] > 0
+    new = np.append(-1, np.cumsum(present) - 1).astype(labels.dtype)
+    return new[labels + 1]
 
 
 def _footprint(pts: np.ndarray, mask: np.ndarray) -> tuple[float, float]:
@@ -613,30 +623,40 @@ def _footprint(pts: np.ndarray, mask: np.ndarray) -> tuple[float, float]:
     return float(max(e)), float(min(e))
 
 
-def _radius_outliers(points: np.ndarray, radius: float, k: int) -> np.ndarray:
+def _radius_outliers(
+    points: np.ndarray, radius: float, k: int, max_cells: int = 1 << 22
+) -> np.ndarray:
     """(N,) bool inliers: points whose ``radius``-sized voxel (m) and its 26 neighbours hold
-    more than ``k`` points (a grid approximation of a radius-outlier filter, O(N log N))."""
+    more than ``k`` points (a grid approximation of a radius-outlier filter). The voxel counts
+    come from a dense grid when it has at most ``max_cells`` cells (a region spans a few dozen
+    voxels a side: one bincount), else from a sort of the voxel keys (O(N log N))."""
     if len(points) <= k:
         return np.ones(len(points), bool)
     q = np.floor(points / radius).astype(np.int64)
     q -= q.min(axis=0)
     dims = q.max(axis=0) + 3
     key = ((q[:, 0] + 1) * dims[1] + (q[:, 1] + 1)) * dims[2] + (q[:, 2] + 1)
-    uniq, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
-    total = counts[inv].copy()
-    if np.all(total > k):
-        return np.ones(len(points), bool)
+    if np.prod(dims) <= max_cells:
+        grid = np.bincount(key, minlength=int(np.prod(dims)))
+
+        def count(kk):
+            return grid[kk]
+
+    else:
+        uniq, counts = np.unique(key, return_counts=True)
+
+        def count(kk):
+            pos = np.minimum(np.searchsorted(uniq, kk), len(uniq) - 1)
+            return np.where(uniq[pos] == kk, counts[pos], 0)
+
+    total = count(key)
     few = np.flatnonzero(total <= k)
-    for dx in (-1, 0, 1):
-        for dy in (-1, 0, 1):
-            for dz in (-1, 0, 1):
-                if dx == dy == dz == 0:
-                    continue
-                nk = key[few] + (dx * dims[1] + dy) * dims[2] + dz
-                pos = np.searchsorted(uniq, nk)
-                pos = np.minimum(pos, len(uniq) - 1)
-                hit = uniq[pos] == nk
-                total[few[hit]] += counts[pos[hit]]
+    if len(few):
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for dz in (-1, 0, 1):
+                    if not dx == dy == dz == 0:
+                        total[few] += count(key[few] + (dx * dims[1] + dy) * dims[2] + dz)
     return total > k
 
 
@@ -661,33 +681,40 @@ def make_proposal(
     Returns:
         the proposal, or None when the mask has no valid depth.
     """
-    from services.segment.category_model import region_features, rule_category_scores
+    from services.segment.category_model import (
+        FEATURE_NAMES,
+        region_features,
+        rule_category_scores,
+    )
 
     p = params or GeometricParams()
     if points is None:
         points, _ = _world_points(frame)
     if lab is None:
         lab = srgb_to_lab(frame.rgb)
-    vv, uu = np.nonzero(mask)
-    if len(vv) == 0:
+    rr, cc = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if len(rr) == 0:
         return None
-    box = (int(uu.min()), int(vv.min()), int(uu.max()) + 1, int(vv.max()) + 1)
-    pw = points[vv, uu]
+    box = (int(cc[0]), int(rr[0]), int(cc[-1]) + 1, int(rr[-1]) + 1)
+    # boolean-mask gathers (row-major, the order of np.nonzero(mask)), cheaper than fancy ones
+    pw = points[mask]
     good = np.all(np.isfinite(pw), axis=1)
-    pw, cols = pw[good], frame.rgb[vv[good], uu[good]]
+    pw, cols = pw[good], frame.rgb[mask][good]
     if len(pw) < 5:
         return None
     inl = _radius_outliers(pw, p.outlier_radius, p.outlier_neighbors)
     if inl.sum() >= 5:
         pw, cols = pw[inl], cols[inl]
-    mlab = lab[vv, uu]
+    mlab = lab[mask]
     med = np.median(mlab, axis=0)
     parts = _lab_parts(mlab)
     feats = region_features(pw.astype(np.float64), mlab, frame.camera.camera_to_world)
     scores = classifier.predict(feats) if classifier is not None else rule_category_scores(feats)
     zs = pw[:, 2]
     hgt = float(np.percentile(zs, 98)) if len(zs) else 0.0
-    major, minor = _footprint(pw[None], np.ones((1, len(pw)), bool))
+    # the footprint extent the features already measured (``_footprint`` of the cloud, float64)
+    major = float(feats[FEATURE_NAMES.index("major")])
+    minor = float(feats[FEATURE_NAMES.index("minor")])
     return Proposal(
         mask=mask,
         box=box,
@@ -711,7 +738,9 @@ def _lab_parts(mlab: np.ndarray, max_parts: int = 3) -> np.ndarray:
     b = np.clip(((mlab[:, 2] + 110) // 22).astype(int), 0, 9)
     lv = np.clip((mlab[:, 0] // 34).astype(int), 0, 2)
     key = (a * 10 + b) * 3 + lv
-    vals, counts = np.unique(key, return_counts=True)
+    counts = np.bincount(key, minlength=300)  # == np.unique(key, return_counts=True), no sort
+    vals = np.flatnonzero(counts)
+    counts = counts[vals]
     order = np.argsort(-counts)
     out = []
     for o in order[:max_parts]:
