@@ -70,6 +70,11 @@ class TrainConfig:
     warmup_steps: int = 50
     input_noise: float = 0.0005
     sdf_input: str = "complete"  # stage-1 encoder input: "complete" (Diffusion-SDF) | "partial"
+    # stage-3 targets: "mean" = the VAE posterior means; "sample" = mean + posterior noise. With
+    # the small KL weight the posterior noise is larger than the spread of the means across
+    # shapes (bottle: 0.85 vs 0.50), so sampled targets bury the shape in noise the denoiser
+    # cannot predict, and it learns the category mean
+    diffusion_target: str = "mean"
     val_fraction: float = 0.1
     eval_every_s: float = 60.0
     save_every_s: float = 120.0
@@ -166,7 +171,9 @@ class Stage:
             return l1 + m.cfg.kl_weight * kl, {"sdf_l1_mm": 1000 * l1.item(), "kl": kl.item()}
         assert self.latents is not None and idx is not None
         mu, logvar = self.latents
-        z0 = mu[idx] + torch.randn_like(mu[idx]) * (0.5 * logvar[idx]).exp()
+        z0 = mu[idx]
+        if self.cfg.diffusion_target == "sample":
+            z0 = z0 + torch.randn_like(z0) * (0.5 * logvar[idx]).exp()
         part = b["partial"][:, : m.cfg.cond_points]
         return m.diffusion.loss(z0, m.normalise(part)), {}
 
@@ -583,6 +590,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--sdf-input", default="complete", choices=["complete", "partial"])
+    ap.add_argument("--diffusion-target", default="mean", choices=["mean", "sample"])
     ap.add_argument("--eval-every", type=float, default=60.0, help="seconds")
     ap.add_argument("--chamfer-views", type=int, default=8)
     ap.add_argument("--model", default="{}", help="JSON ModelConfig overrides (new runs)")
@@ -602,6 +610,7 @@ def main(argv: list[str] | None = None) -> int:
         batch=a.batch,
         lr=a.lr,
         sdf_input=a.sdf_input,
+        diffusion_target=a.diffusion_target,
         eval_every_s=a.eval_every,
         chamfer_views=a.chamfer_views,
         model=json.loads(a.model),
