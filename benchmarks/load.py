@@ -1,6 +1,8 @@
 """bench load: PlanGrasps under concurrent clients, batching on and off in the same run.
 
     python -m benchmarks load [--concurrency 1,2,4,8,16,32] [--seconds 20] [--stack processes]
+    python -m benchmarks load --address orchestrator:50050 \
+        --metrics-urls http://orchestrator:51050/metrics,http://segment:51052/metrics,...
 
 The stack: ``processes`` (default; the deployment's shape: segment, grasp, complete-apple and the
 orchestrator as local processes from deploy/topology.yaml, each with its own interpreter) or
@@ -10,6 +12,11 @@ what the services spend. Per concurrency level (after a warm-up that is not coun
 latency min/avg/max/p50/p90/p95/p99, status codes, and from the orchestrator's /metrics the mean
 batch size and queue vs compute time per stage. The CPU limit is cores / (CPU seconds per request
 at concurrency 1); efficiency = throughput / that limit. Batching on and off in the same run.
+
+``--address``: a stack that is already running (compose, Kubernetes); only its own batching
+setting is measured, and the CPU seconds are the sum of ``process_cpu_seconds_total`` over
+``--metrics-urls`` (every service's /metrics; the first is the orchestrator's, for the stage
+metrics); ``--cores`` is that stack's CPU count.
 
 Then an overload phase against the batching stack: a burst of clients, all at once, far more
 than the queues (``max_queue`` per stage) and the orchestrator (``max_concurrent_rpcs``) hold;
@@ -141,7 +148,28 @@ def _processes(batching: bool) -> Target:
     )
 
 
+def _scrape_cpu(urls: list[str]) -> float:
+    total = 0.0
+    for url in urls:
+        text = urllib.request.urlopen(url, timeout=5).read().decode()
+        for fam in text_string_to_metric_families(text):
+            if fam.name == "process_cpu_seconds":
+                total += sum(s.value for s in fam.samples)
+    return total
+
+
+def _remote(address: str, metrics_urls: list[str]) -> Target:
+    return Target(
+        address, metrics_urls[0], lambda: _scrape_cpu(metrics_urls), lambda: None, "remote"
+    )
+
+
+REMOTE: dict[str, object] = {}  # set by main() for --address
+
+
 def start_target(kind: str, batching: bool) -> Target:
+    if kind == "remote":
+        return _remote(REMOTE["address"], REMOTE["metrics_urls"])
     return _processes(batching) if kind == "processes" else _embedded(batching)
 
 
@@ -222,6 +250,8 @@ def sweep(
 ) -> list[dict]:
     target = start_target(kind, batching)
     try:
+        warm = orchestrator_pb2_grpc.OrchestratorServiceStub(make_channel(target.address))
+        warm.PlanGrasps(opb.PlanRequest.FromString(request_bytes), timeout=300)  # models loaded
         rows = []
         for c in levels:
             row = run_level(target, request_bytes, c, seconds, warmup_s, timeout_s)
@@ -316,14 +346,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--warmup", type=float, default=5.0, help="uncounted seconds per level")
     ap.add_argument("--timeout", type=float, default=60.0, help="client deadline, s")
     ap.add_argument("--stack", default="processes", choices=["processes", "embedded"])
+    ap.add_argument("--address", help="a running orchestrator (then --metrics-urls)")
+    ap.add_argument("--metrics-urls", default="", help="comma-separated /metrics of its services")
+    ap.add_argument("--cores", type=int, default=os.cpu_count() or 1, help="the stack's CPUs")
     ap.add_argument("--overload", type=int, default=192, help="overload clients (0: skip)")
     ap.add_argument("--name", default="load")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     levels = [int(c) for c in args.concurrency.split(",")]
+    modes = (True, False)
+    if args.address:
+        urls = [u for u in args.metrics_urls.split(",") if u]
+        if not urls:
+            ap.error("--address needs --metrics-urls (the orchestrator's first)")
+        REMOTE.update(address=args.address, metrics_urls=urls)
+        args.stack, modes = "remote", (True,)
     request = make_request()
     rows = []
-    for batching in (True, False):
+    for batching in modes:
         rows += sweep(
             args.stack, batching, levels, args.seconds, args.warmup, args.timeout, request
         )
@@ -337,7 +377,7 @@ def main(argv: list[str] | None = None) -> int:
         return next((r for r in rows if r["batching"] == batching and r["concurrency"] == c), None)
 
     c1 = at(True, 1)
-    cores = os.cpu_count() or 1
+    cores = args.cores
     cpu_limit = cores / c1["cpu_s_per_request"] if c1 and c1["ok"] else float("nan")
     c16_on, c16_off = at(True, 16), at(False, 16)
     data = {

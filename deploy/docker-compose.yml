@@ -197,7 +197,16 @@ services:
     image: scgrasp:latest
     build: {context: .., dockerfile: deploy/Dockerfile}
     restart: "no"
-    command: [python, -m, benchmarks, load, --address, "orchestrator:50050"]
+    command:
+      - python
+      - -m
+      - benchmarks
+      - load
+      - --address
+      - orchestrator:50050
+      - --metrics-urls
+      - "http://orchestrator:51050/metrics,http://segment:51052/metrics,\
+        http://grasp:51053/metrics,http://complete-apple:51061/metrics"
     environment: {<<: *env}
     depends_on:
       orchestrator: {condition: service_healthy}

@@ -98,6 +98,7 @@ def test_metrics_endpoint_counts_codes(server):
     assert 'grpc_server_handled_total{grpc_code="OK",grpc_method="ListGrippers"' in text
     assert 'grpc_code="INVALID_ARGUMENT",grpc_method="Generate"' in text
     assert "grpc_server_handling_seconds_bucket" in text
+    assert "process_cpu_seconds_total" in text  # what bench load sums over a stack
 
 
 def test_large_messages_pass(server):

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import grpc
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
 from grpc_reflection.v1alpha import reflection
-from prometheus_client import CollectorRegistry, start_http_server
+from prometheus_client import CollectorRegistry, ProcessCollector, start_http_server
 
 from scgrasp.server.config import ServerConfig
 from scgrasp.server.interceptor import ErrorMappingInterceptor, ServerMetrics
@@ -125,6 +125,8 @@ def start_server(
     )
     handle.set_serving(False)
     if config.metrics_port is not None:
+        # process_cpu_seconds_total & co.: what `bench load` sums over the services of a stack
+        ProcessCollector(registry=registry)
         http_server, _ = start_http_server(config.metrics_port, addr=host, registry=registry)
         handle._metrics_server = http_server
         handle.metrics_port = http_server.server_port
