@@ -49,7 +49,7 @@ from scipy.sparse.csgraph import connected_components
 
 from scgrasp.objects.model import CATEGORIES
 from scgrasp.types import Camera, CameraIntrinsics, RGBDFrame
-from services.segment.grounding import _linear_to_lab, srgb_to_lab
+from services.segment.grounding import linear_to_lab, srgb_to_lab
 
 #: The committed category classifier, next to this file.
 CATEGORY_MODEL_PATH = Path(__file__).with_name("category_model.pt")
@@ -175,7 +175,7 @@ def _lab(rgb: np.ndarray) -> np.ndarray:
     (the same float32 values, without the per-pixel power)."""
     if rgb.dtype != np.uint8:
         return srgb_to_lab(rgb)
-    return _linear_to_lab(_SRGB_LINEAR[rgb])
+    return linear_to_lab(_SRGB_LINEAR[rgb])
 
 
 def _srgb_linear_table() -> np.ndarray:

@@ -214,10 +214,10 @@ def srgb_to_lab(rgb: np.ndarray) -> np.ndarray:
     c = np.asarray(rgb)
     c = c.astype(np.float32) / 255.0 if c.dtype == np.uint8 else c.astype(np.float32)
     lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-    return _linear_to_lab(lin)
+    return linear_to_lab(lin)
 
 
-def _linear_to_lab(lin: np.ndarray) -> np.ndarray:
+def linear_to_lab(lin: np.ndarray) -> np.ndarray:
     m = np.array(
         [
             [0.4124 / 0.95047, 0.3576 / 0.95047, 0.1805 / 0.95047],
@@ -247,7 +247,7 @@ def shaded_references(
     srgb = np.array([COLOR_TABLE[n] for n in names], dtype=np.float32)
     lin = np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4)
     s = np.asarray(shades, dtype=np.float32)
-    labs = _linear_to_lab(lin[:, None, :] * s[None, :, None])
+    labs = linear_to_lab(lin[:, None, :] * s[None, :, None])
     prior = ((np.log(s) - np.log(0.55)) / 0.55) ** 2
     return names, labs, prior
 
