@@ -2,13 +2,15 @@
 
     scgrasp pick  [--prompt "red bowl"] [--layout B] [--clutter normal] [--seed 7] [--no-completion]
     scgrasp pick  --address HOST:PORT [--executor HOST:PORT]    # against a running stack
+    scgrasp plan  [same flags]                                   # PlanGrasps only, no execution
     scgrasp oracle-pick ...                                      # the executor with oracle grasps
 
 `pick` runs the paper's pipeline: with no --address it starts the embedded stack (every service
 a real gRPC server on a loopback port in this process); it resets the executor's scene (when it
 knows the executor), sends Pick to the orchestrator, prints every stage and attempt, and writes
 a picture: the frame with the target mask, the completed shape, the ranked grasps, the scene
-after the pick.
+after the pick. `plan` captures the executor's frame and sends PlanGrasps with it (nothing is
+executed): the same print-out and picture (`plan.png`) without the pick.
 """
 
 from __future__ import annotations
@@ -78,6 +80,10 @@ def pick(args: argparse.Namespace) -> int:
         if not prompt:
             raise SystemExit("--prompt is needed when the executor is not known")
         before = ex.Capture(pb.CaptureRequest(), timeout=30) if ex else None
+        if args.command == "plan":
+            if before is None:
+                raise SystemExit("plan needs the executor (--executor) to capture a frame")
+            return _plan(args, address, prompt, before)
         with Client(address) as client:
             result = client.pick(
                 prompt,
@@ -146,6 +152,49 @@ def pick(args: argparse.Namespace) -> int:
             stack.stop()
 
 
+def _plan(args: argparse.Namespace, address: str, prompt: str, capture) -> int:
+    with Client(address) as client:
+        plan = client.plan(
+            convert.from_frame(capture.frame, "frame"),
+            prompt,
+            completion=not args.no_completion,
+            top_k=args.top_k,
+            seed=args.seed,
+            timeout_s=120,
+        )
+    stages = ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in plan.timings.items())
+    print(
+        f"prompt {prompt!r} -> category {plan.category} ({plan.category_confidence:.2f}), "
+        f"{plan.mask.sum()} mask pixels, {len(plan.partial.points)} points"
+    )
+    print(f"PlanGrasps: {stages}")
+    lines = [f"prompt {prompt!r} -> {plan.category}", f"plan ({stages})"]
+    for i, g in enumerate(plan.grasps):
+        z = g.pose[:3, 2]
+        line = (
+            f"grasp {i + 1}: score {g.score:.2f}, width {g.width * 1e3:.0f} mm, approach "
+            f"({z[0]:+.2f}, {z[1]:+.2f}, {z[2]:+.2f}) at {np.round(g.pose[:3, 3], 3).tolist()}"
+        )
+        lines.append(line)
+        print(line)
+    out = Path(args.out) / "plan.png"
+    pick_figure(
+        out,
+        title=f"{prompt!r}: PlanGrasps (completion {'off' if args.no_completion else 'on'})",
+        rgb=convert.from_tensor(capture.frame.rgb, "rgb"),
+        depth=convert.from_tensor(capture.frame.depth, "depth"),
+        mask=plan.mask,
+        camera=convert.from_camera(capture.frame.camera, "camera"),
+        grasps=plan.grasps,
+        executed=-1,
+        outcome_lines=lines,
+        completed_vertices=None if plan.completed is None else plan.completed.vertices,
+        partial_points=plan.partial.points,
+    )
+    print(f"picture: {out}")
+    return 0 if plan.grasps else 1
+
+
 def oracle_pick(args: argparse.Namespace) -> int:
     """The executor alone with oracle grasps from the true shape (a check of the world)."""
     from services.executor.config import ExecutorConfig
@@ -195,6 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     for name, helptext in [
         ("pick", "one pick through the pipeline, with a picture"),
+        ("plan", "PlanGrasps on the executor's frame (no execution), with a picture"),
         ("oracle-pick", "one pick with oracle grasps (checks the world)"),
     ]:
         p = sub.add_parser(name, help=helptext)
@@ -204,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument("--seed", type=int, default=7)
         p.add_argument("--top-k", type=int, default=5)
         p.add_argument("--objects", help="object folder in place of the procedural families")
-        if name == "pick":
+        if name in ("pick", "plan"):
             p.add_argument("--address", help="a running orchestrator (default: embedded stack)")
             p.add_argument("--executor", help="its executor, to reset the scene")
             p.add_argument(
@@ -212,10 +262,10 @@ def main(argv: list[str] | None = None) -> int:
                 action="store_true",
                 help="grasp the partial cloud (the paper's baseline)",
             )
-            p.add_argument("--out", default="out", help="folder for pick.png")
+            p.add_argument("--out", default="out", help="folder for the picture")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
-    return pick(args) if args.command == "pick" else oracle_pick(args)
+    return oracle_pick(args) if args.command == "oracle-pick" else pick(args)
 
 
 if __name__ == "__main__":
