@@ -15,6 +15,7 @@ import argparse
 import logging
 import time
 from collections import Counter
+from pathlib import Path
 
 import grpc
 import numpy as np
@@ -123,9 +124,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=BASE_SEED)
     ap.add_argument("--timeout", type=float, default=300.0)
     ap.add_argument("--name", default="pick")
+    ap.add_argument(
+        "--merge",
+        nargs="+",
+        metavar="JSON",
+        help="no trials: merge the trials of earlier runs (e.g. one per category group) into one",
+    )
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     categories = [c for c in args.categories.split(",") if c]
+    if args.merge:
+        return merge(args.merge, args.name)
 
     stack = None
     address, executor = args.address, args.executor
@@ -139,9 +148,11 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     try:
         total = len(categories) * args.trials_per_category * 2
-        for ci, cat in enumerate(categories):
+        for cat in categories:
             for k in range(args.trials_per_category):
-                seed = args.seed + 1000 * ci + k
+                # the category's place in CATEGORIES: a run of some categories sees the same
+                # scenes as a run of all of them
+                seed = args.seed + 1000 * CATEGORIES.index(cat) + k
                 layout, clutter = settings_for(cat, k)
                 for completion in (True, False):
                     row = run_trial(ex, orch, cat, seed, layout, clutter, completion, args.timeout)
@@ -154,6 +165,53 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if stack is not None:
             stack.stop()
+
+    settings = {
+        "trials_per_category": args.trials_per_category,
+        "base_seed": args.seed,
+        "objects": args.objects or "procedural (test split)",
+        "trial_settings": "k % 3: random/normal, random/hard, paper layout/normal",
+        "success": "the prompted object held 5 s after the lift",
+        "stack": "embedded" if stack else address,
+        "categories": categories,
+    }
+    data, md = summarise(rows, settings)
+    path = write_results(args.name, data, md)
+    success = data["success_rate"]
+    print(
+        f"success completion {success['completion']:.3f} / no completion "
+        f"{success['no_completion']:.3f} -> {path}"
+    )
+    return 0
+
+
+def merge(paths: list[str], name: str) -> int:
+    """One result from the trials of several runs (same code, disjoint categories)."""
+    import json
+
+    runs = [json.loads(Path(p).read_text()) for p in paths]
+    rows = [r for run in runs for r in run["trials"]]
+    settings = dict(runs[0]["settings"])
+    settings["categories"] = [c for c in CATEGORIES if any(r["category"] == c for r in rows)]
+    settings["merged_from"] = [
+        {"file": p, "commit": run["commit"], "date": run["date"]}
+        for p, run in zip(paths, runs, strict=True)
+    ]
+    data, md = summarise(rows, settings)
+    md += (
+        "\nMerged from: "
+        + ", ".join(f"{p} ({r['commit'][:12]})" for p, r in zip(paths, runs, strict=True))
+        + "\n"
+    )
+    path = write_results(name, data, md)
+    print(f"success {data['success_rate']} -> {path}")
+    return 0
+
+
+def summarise(rows: list[dict], settings: dict) -> tuple[dict, str]:
+    """(the JSON record, its Markdown) of a list of trials."""
+    categories = settings["categories"]
+    trials_per_category = settings["trials_per_category"]
 
     def rate(rs):
         rs = [r for r in rs if r["outcome"] != "scene_unbuildable"]
@@ -178,18 +236,11 @@ def main(argv: list[str] | None = None) -> int:
             "no_completion": rate([r for r in sel if not r["completion"]]),
         }
     data = {
-        "settings": {
-            "trials_per_category": args.trials_per_category,
-            "base_seed": args.seed,
-            "objects": args.objects or "procedural (test split)",
-            "trial_settings": "k % 3: random/normal, random/hard, paper layout/normal",
-            "success": "the prompted object held 5 s after the lift",
-            "stack": "embedded" if stack else address,
-        },
+        "settings": settings,
         "success_rate": success,
         "per_category": per_cat,
         "per_setting": by_setting,
-        "trials_per_category": args.trials_per_category,
+        "trials_per_category": trials_per_category,
         "outcomes": {
             m: dict(Counter(r["outcome"] for r in rows if r["completion"] == (m == "on")))
             for m in ("on", "off")
@@ -211,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
         ["category", "completion", "no_completion"],
     )
     md = f"""Pick through the orchestrator (segment -> complete -> grasp -> rank -> execute) on
-simulated scenes, {args.trials_per_category} trials per category and mode, same scenes for both
+simulated scenes, {trials_per_category} trials per category and mode, same scenes for both
 modes. Success: the prompted object held 5 s after the lift. Paper (real robot): 80.0% with
 completion, 56.7% without.
 
@@ -221,14 +272,9 @@ By setting: {by_setting}
 
 Outcomes: {data["outcomes"]}
 
-Command: `python -m benchmarks pick --trials-per-category {args.trials_per_category}`
+Command: `python -m benchmarks pick --trials-per-category {trials_per_category}`
 """
-    path = write_results(args.name, data, md)
-    print(
-        f"success completion {success['completion']:.3f} / no completion "
-        f"{success['no_completion']:.3f} -> {path}"
-    )
-    return 0
+    return data, md
 
 
 if __name__ == "__main__":
