@@ -80,7 +80,7 @@ class InferenceConfig:
     # prior * mean squared change of what is optimised
     # (benchmarks/results/complete_refine.md: on bottle and hammer at normal clutter, 10 steps in
     # triplane space cut the Chamfer by a fifth to two fifths for ~70 ms CPU)
-    refine_steps: int = 0
+    refine_steps: int = 10
     refine_space: str = "planes"
     refine_lr: float = 0.1
     refine_free_weight: float = 1.0
