@@ -36,10 +36,9 @@ CHAMFER_BOUND_MM: dict[str, float] = {
     # apple.pt of 11:49 (12-min run, all stages): 4.53 mm at seed 0 (seeds 1-5: 4.1-5.2 mm);
     # the partial cloud alone: 8.73 mm
     "apple": 6.5,
-    # bottle.pt of 12:06 (12-min run; its own val Chamfer after diffusion: 17 mm): 20.5 mm at
-    # seed 0 (seeds 0-5: 13.8-23.0 mm), WORSE than the partial cloud (10.1 mm): a regression
-    # guard for this weak checkpoint only; tighten it when a longer run replaces the file
-    "bottle": 27.0,
+    # bottle.pt of 14:52 (VAE +20 min, diffusion 6 + 6 min on posterior means), 10 refinement
+    # steps: 5.34 mm at seed 0 (seeds 1-2: 5.40, 5.07 mm); the partial cloud: 10.1 mm
+    "bottle": 7.5,
     # bowl.pt of 14:39 (VAE +20 min, diffusion 10 min on posterior means), 10 refinement
     # steps: 10.9 mm at seed 0 (seeds 1-2: 31, 26 mm: this view is a bowl lying on its side,
     # the hardest pose; on executor scenes it is 4.4 mm); the partial cloud: 17.0 mm
