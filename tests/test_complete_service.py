@@ -33,9 +33,9 @@ VIEW_SEED = 1_000_000
 #: services/complete/README.md). A category not listed (no measured checkpoint yet) must stay
 #: within ``UNMEASURED_FACTOR`` x the Chamfer of the partial cloud itself.
 CHAMFER_BOUND_MM: dict[str, float] = {
-    # apple.pt of 11:49 (12-min run, all stages): 4.53 mm at seed 0 (seeds 1-5: 4.1-5.2 mm);
-    # the partial cloud alone: 8.73 mm
-    "apple": 6.5,
+    # apple.pt of 15:01 (VAE +15 min, diffusion 8 min on posterior means), 10 refinement
+    # steps: 2.03 mm at seed 0 (seeds 1-2: 2.27, 2.29 mm); the partial cloud: 8.73 mm
+    "apple": 3.5,
     # bottle.pt of 14:52 (VAE +20 min, diffusion 6 + 6 min on posterior means), 10 refinement
     # steps: 5.34 mm at seed 0 (seeds 1-2: 5.40, 5.07 mm); the partial cloud: 10.1 mm
     "bottle": 7.5,
