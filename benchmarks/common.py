@@ -18,13 +18,22 @@ RESULTS = ROOT / "benchmarks" / "results"
 
 
 def git_commit() -> str:
-    """The HEAD commit, with '-dirty' when tracked files differ from it."""
+    """The HEAD commit, with '-dirty' when tracked files differ from it (other than the results
+    under benchmarks/results/, which one benchmark writes before the next runs)."""
     try:
         sha = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
+            [
+                "git",
+                "status",
+                "--porcelain",
+                "--untracked-files=no",
+                "--",
+                ".",
+                ":!benchmarks/results",
+            ],
             cwd=ROOT,
             capture_output=True,
             text=True,
