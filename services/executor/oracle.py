@@ -364,7 +364,9 @@ def _close_pads(scene, poses, gripper, p: OracleParams, cos_cone):
     quality = np.clip(1.0 - ang / cone, 0.0, 1.0)
     coverage = (np.isfinite(tl).sum(axis=1) + np.isfinite(tr).sum(axis=1)) / (2.0 * g)
     out = poses.copy()
-    shift = np.where(np.isfinite(dl) & np.isfinite(dr), (dr - dl) / 2.0, 0.0)
+    both = np.isfinite(dl) & np.isfinite(dr)
+    shift = np.zeros_like(dl)
+    shift[both] = (dr[both] - dl[both]) / 2.0
     out[:, :3, 3] = t + shift[:, None] * x
     return out[ok], width[ok], quality[ok], coverage[ok]
 
