@@ -123,8 +123,14 @@ class Batcher:
 
 
 def sdf_l1(pred: torch.Tensor, gt: torch.Tensor, clamp: float) -> torch.Tensor:
-    """Mean L1 between SDFs clamped to [-clamp, clamp] (metres)."""
-    return (pred.clamp(-clamp, clamp) - gt.clamp(-clamp, clamp)).abs().mean()
+    """Mean L1 between SDFs clamped to [-clamp, clamp] (metres), DeepSDF-style, except that a
+    prediction beyond the clamp is only let off when the truth is beyond it on the same side:
+    clamping the prediction everywhere gives a saturated network no gradient at all (a tiny
+    model could start, and stay, there)."""
+    g = gt.clamp(-clamp, clamp)
+    p = torch.where((pred > clamp) & (g >= clamp), g, pred)
+    p = torch.where((pred < -clamp) & (g <= -clamp), g, p)
+    return (p - g).abs().mean()
 
 
 # --------------------------------------------------------------------------- stage steps
