@@ -164,13 +164,11 @@ def _remote(address: str, metrics_urls: list[str]) -> Target:
     )
 
 
-REMOTE: dict[str, object] = {}  # set by main() for --address
-
-
-def start_target(kind: str, batching: bool) -> Target:
+def target_factory(kind: str, address: str = "", metrics_urls=()) -> Callable[[bool], Target]:
+    """batching -> a started Target of this kind ("remote": the running stack at ``address``)."""
     if kind == "remote":
-        return _remote(REMOTE["address"], REMOTE["metrics_urls"])
-    return _processes(batching) if kind == "processes" else _embedded(batching)
+        return lambda _batching: _remote(address, list(metrics_urls))
+    return _processes if kind == "processes" else _embedded
 
 
 def _metrics(url: str) -> dict[tuple[str, str, str], float]:
@@ -246,9 +244,15 @@ def run_level(
 
 
 def sweep(
-    kind: str, batching: bool, levels, seconds, warmup_s, timeout_s, request_bytes
+    start: Callable[[bool], Target],
+    batching: bool,
+    levels,
+    seconds,
+    warmup_s,
+    timeout_s,
+    request_bytes,
 ) -> list[dict]:
-    target = start_target(kind, batching)
+    target = start(batching)
     try:
         warm = orchestrator_pb2_grpc.OrchestratorServiceStub(make_channel(target.address))
         warm.PlanGrasps(opb.PlanRequest.FromString(request_bytes), timeout=300)  # models loaded
@@ -270,12 +274,17 @@ def sweep(
 
 
 def overload(
-    kind: str, clients: int, seconds: float, warmup_s: float, timeout_s: float, request_bytes
+    start: Callable[[bool], Target],
+    clients: int,
+    seconds: float,
+    warmup_s: float,
+    timeout_s: float,
+    request_bytes,
 ) -> dict:
     """More clients than the stack holds (the stage queues, ``max_queue`` each, and the
     orchestrator's ``max_concurrent_rpcs``), each sending again at once after an answer and 1 s
     after a rejection: how fast RESOURCE_EXHAUSTED comes while the stack is full."""
-    target = start_target(kind, True)
+    target = start(True)
     try:
         row = run_level(target, request_bytes, clients, seconds, warmup_s, timeout_s, 1.0)
     finally:
@@ -355,20 +364,19 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING)
     levels = [int(c) for c in args.concurrency.split(",")]
     modes = (True, False)
+    start = target_factory(args.stack)
     if args.address:
         urls = [u for u in args.metrics_urls.split(",") if u]
         if not urls:
             ap.error("--address needs --metrics-urls (the orchestrator's first)")
-        REMOTE.update(address=args.address, metrics_urls=urls)
         args.stack, modes = "remote", (True,)
+        start = target_factory("remote", args.address, urls)
     request = make_request()
     rows = []
     for batching in modes:
-        rows += sweep(
-            args.stack, batching, levels, args.seconds, args.warmup, args.timeout, request
-        )
+        rows += sweep(start, batching, levels, args.seconds, args.warmup, args.timeout, request)
     burst = (
-        overload(args.stack, args.overload, args.seconds, args.warmup, args.timeout, request)
+        overload(start, args.overload, args.seconds, args.warmup, args.timeout, request)
         if args.overload
         else None
     )
