@@ -40,6 +40,7 @@ import numpy as np
 import trimesh
 
 from benchmarks.common import RESULTS, md_table, percentiles, write_results
+from scgrasp.geometry import pool_depth
 
 log = logging.getLogger(__name__)
 
@@ -296,6 +297,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--refine-space", default=d.refine_space, choices=["latent", "planes"])
     ap.add_argument("--refine-lr", type=float, default=d.refine_lr)
     ap.add_argument("--refine-queries", type=int, default=d.refine_queries)
+    ap.add_argument(
+        "--free-space-pool",
+        type=int,
+        default=4,
+        help="send the scene depth pooled NxN (as the orchestrator) for free-space carving; 0: not",
+    )
+    ap.add_argument("--no-carve", action="store_true", help="no carving at all (table included)")
     ap.add_argument("--template-shapes", type=int, default=50)
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     ap.add_argument("--no-batch", action="store_true", help="skip the batch-size measurement")
@@ -322,6 +330,7 @@ def main(argv: list[str] | None = None) -> int:
             refine_space=a.refine_space,
             refine_lr=a.refine_lr,
             refine_queries=a.refine_queries,
+            carve=not a.no_carve,
         ),
     )
     have = set(registry.categories()) & set(cats)
@@ -407,7 +416,16 @@ def main(argv: list[str] | None = None) -> int:
                 row["chamfer_mirror_mm"], row["fscore_mirror"] = chamfer_fscore(mp, gt_pts)
                 pred_pts = None
                 if completer is not None:
-                    o = Observation(obs_pts, cam, num_hypotheses=a.hypotheses, seed=seed)
+                    o = Observation(
+                        obs_pts,
+                        cam,
+                        num_hypotheses=a.hypotheses,
+                        seed=seed,
+                        depth=pool_depth(cap.frame.depth, a.free_space_pool)
+                        if a.free_space_pool
+                        else None,
+                        intrinsics=cap.frame.camera.intrinsics,
+                    )
                     batch_obs.setdefault(cat, []).append(o)
                     t0 = time.perf_counter()
                     res = completer.complete([o])[0]
@@ -487,6 +505,8 @@ def main(argv: list[str] | None = None) -> int:
             "refine_space": a.refine_space,
             "refine_lr": a.refine_lr,
             "refine_queries": a.refine_queries,
+            "free_space_pool": a.free_space_pool,
+            "carve": not a.no_carve,
             "threads": a.threads,
             "checkpoints": a.checkpoints,
             "objects": a.objects or "procedural test split",

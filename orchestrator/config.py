@@ -55,6 +55,12 @@ class OrchestratorConfig(BaseModel):
     cone_deg: float = Field(40.0, gt=0, le=180)
     num_grasps: int = Field(64, ge=1, le=1000, description="grasps asked of the grasp service")
     scene_points: int = Field(4096, ge=0, description="scene points sent for collision checks")
+    free_space_pool: int = Field(
+        4,
+        ge=0,
+        description="the scene depth goes to completion pooled (nearest of NxN blocks) for "
+        "free-space carving; 0 = not sent",
+    )
 
     def complete_address(self, category: str) -> str | None:
         return self.complete.get(category) or self.complete.get("*")

@@ -41,10 +41,10 @@ from scgrasp.errors import (
     ScgraspError,
     Unavailable,
 )
-from scgrasp.geometry import backproject
+from scgrasp.geometry import backproject, pool_depth
 from scgrasp.objects import CATEGORIES
 from scgrasp.ranking import in_cone, rank_grasps
-from scgrasp.types import Plane, PointCloud
+from scgrasp.types import Plane, PointCloud, RGBDFrame
 
 log = logging.getLogger(__name__)
 
@@ -204,9 +204,8 @@ class Pipeline:
 
     # ---------------------------------------------------------------- plan
 
-    def _scene_cloud(self, frame: types_pb2.RGBDFrame, mask: np.ndarray) -> types_pb2.PointCloud:
+    def _scene_cloud(self, f: RGBDFrame, mask: np.ndarray) -> types_pb2.PointCloud:
         """Everything above the table but the target, for the grasp service's collision checks."""
-        f = convert.from_frame(frame, "frame")
         pts = backproject(f.depth, f.camera.intrinsics, f.camera.camera_to_world, ~mask)
         pts = pts[pts @ self.table.normal > self.table.offset + 0.005]
         n = self.config.scene_points
@@ -231,7 +230,7 @@ class Pipeline:
             raise InvalidArgument(
                 "category", f"unknown category {request.category!r}; known: {list(CATEGORIES)}"
             )
-        convert.from_frame(request.frame, "frame")  # validate before queueing
+        frame = convert.from_frame(request.frame, "frame")  # validate before queueing
         completion = opts.completion != orchestrator_pb2.COMPLETION_OFF
         k = opts.top_k or self.config.top_k
         cone = opts.cone_deg or self.config.cone_deg
@@ -259,6 +258,10 @@ class Pipeline:
                 num_hypotheses=opts.num_hypotheses,
                 seed=opts.seed,
             )
+            if self.config.free_space_pool:
+                citem.depth.CopyFrom(
+                    convert.to_tensor(pool_depth(frame.depth, self.config.free_space_pool))
+                )
             done = self._complete_queue(category)(_Work(citem, deadline), deadline, is_cancelled)
             timings["complete"] = time.monotonic() - t
             resp.completed.CopyFrom(done.mesh)
@@ -266,7 +269,7 @@ class Pipeline:
         t = time.monotonic()
         gitem = grasp_pb2.GenerateItem(
             object=surface,
-            scene=self._scene_cloud(request.frame, mask),
+            scene=self._scene_cloud(frame, mask),
             table=table,
             gripper=opts.gripper or "franka",
             max_grasps=self.config.num_grasps,

@@ -53,3 +53,66 @@ def backproject(
     k = intrinsics
     cam = np.stack([(u + 0.5 - k.cx) / k.fx * z, (v + 0.5 - k.cy) / k.fy * z, z], axis=1)
     return transform_points(camera_to_world, cam)
+
+
+def pool_depth(depth: np.ndarray, factor: int) -> np.ndarray:
+    """(H // factor, W // factor) float32: the nearest valid depth of each ``factor`` x
+    ``factor`` block of an (H, W) metric depth image (NaN where the block has none).
+
+    The nearest, not the mean: free space read from the pooled image is then never claimed
+    behind a surface any pixel of the block saw (conservative at silhouettes).
+    """
+    d = np.asarray(depth, dtype=np.float32)
+    if factor <= 1:
+        return np.where(np.isfinite(d) & (d > 0), d, np.nan).astype(np.float32)
+    h, w = d.shape[0] // factor, d.shape[1] // factor
+    blocks = d[: h * factor, : w * factor].reshape(h, factor, w, factor)
+    blocks = np.where(np.isfinite(blocks) & (blocks > 0), blocks, np.inf)
+    out = blocks.min(axis=(1, 3))
+    return np.where(np.isfinite(out), out, np.nan).astype(np.float32)
+
+
+def observed_free(
+    points: np.ndarray,
+    depth: np.ndarray,
+    intrinsics,
+    camera_to_world: np.ndarray,
+    margin: float,
+    guard_px: int = 0,
+) -> np.ndarray:
+    """(N,) bool: which world points (N, 3) the camera saw to be empty, i.e. lie in front of the
+    observed depth of their pixel by more than ``margin`` metres.
+
+    ``depth`` (H', W') metric z-depth may be any downsampling of the camera's ``intrinsics``
+    image (pixel (u', v') covers its W/W' x H/H' block, as ``pool_depth`` makes); NaN or <= 0
+    is unknown. Points behind the camera, outside the image or on unknown pixels are not free.
+    ``guard_px``: compare with the nearest depth within that many pixels of the point's pixel
+    (a point at an object's silhouette can fall on a pixel whose centre ray just missed it).
+    """
+    k = intrinsics
+    world_to_cam = np.linalg.inv(camera_to_world)
+    cam = transform_points(world_to_cam, np.asarray(points, dtype=np.float64))
+    z = cam[:, 2]
+    free = np.zeros(len(cam), dtype=bool)
+    front = z > 1e-6
+    if not front.any():
+        return free
+    if guard_px > 0:
+        from scipy.ndimage import minimum_filter
+
+        known = np.where(np.isfinite(depth) & (depth > 0), depth, np.inf)
+        near = minimum_filter(known, size=2 * guard_px + 1, mode="nearest")
+        depth = np.where(np.isfinite(near), near, np.nan)
+    hp, wp = depth.shape
+    zf = z[front]
+    u = ((cam[front, 0] / zf) * k.fx + k.cx) * (wp / k.width)
+    v = ((cam[front, 1] / zf) * k.fy + k.cy) * (hp / k.height)
+    col, row = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
+    inside = (col >= 0) & (col < wp) & (row >= 0) & (row < hp)
+    d = np.full(len(zf), np.nan)
+    d[inside] = depth[row[inside], col[inside]]
+    ok = np.isfinite(d) & (d > 0)
+    res = np.zeros(len(zf), dtype=bool)
+    res[ok] = zf[ok] < d[ok] - margin
+    free[front] = res
+    return free

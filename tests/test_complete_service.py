@@ -257,3 +257,82 @@ def test_checkpoint_completes_fixed_view(real_server, category):
     assert cd <= bound, (
         f"{category}: Chamfer {cd:.2f} mm > bound {bound:.2f} mm (partial cloud {partial:.2f} mm)"
     )
+
+
+def _depth_image(meshes: list[trimesh.Trimesh], cam: np.ndarray, k: CameraIntrinsics):
+    """(H, W) float32 z-depth of ``meshes`` seen by the camera (Open3D raycasting), NaN = miss."""
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    for m in meshes:
+        scene.add_triangles(
+            o3d.core.Tensor(np.asarray(m.vertices, np.float32)),
+            o3d.core.Tensor(np.asarray(m.faces, np.uint32)),
+        )
+    v, u = np.mgrid[0 : k.height, 0 : k.width]
+    d = np.stack([(u + 0.5 - k.cx) / k.fx, (v + 0.5 - k.cy) / k.fy, np.ones_like(u, float)], -1)
+    dirs = d.reshape(-1, 3) @ cam[:3, :3].T  # unit z in the camera frame: t_hit = z-depth
+    rays = np.concatenate([np.broadcast_to(cam[:3, 3], dirs.shape), dirs], 1).astype(np.float32)
+    t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().reshape(k.height, k.width)
+    return np.where(np.isfinite(t), t, np.nan).astype(np.float32)
+
+
+def test_depth_carves_completion_out_of_observed_free_space(real_server):
+    """With the scene's depth the completion keeps out of the space the camera saw empty (and
+    out of the table); it is no worse for it."""
+    from scgrasp.geometry import observed_free, pool_depth
+
+    category = "bottle"
+    if not (Path(DEFAULT_CHECKPOINTS) / f"{category}.pt").exists():
+        pytest.skip("no bottle checkpoint")
+    pts, cam, gt = fixed_view(category)
+    k = CameraIntrinsics()
+    table = trimesh.creation.box((2.0, 2.0, 0.02))
+    table.apply_translation((0.0, 0.0, -0.01))
+    depth = pool_depth(_depth_image([gt, table], cam, k), 4)
+    plain = real_server.Complete(
+        pb.CompleteRequest(category=category, items=[_item(pts, cam)]), timeout=120
+    ).results[0]
+    carved = real_server.Complete(
+        pb.CompleteRequest(
+            category=category, items=[_item(pts, cam, depth=convert.to_tensor(depth))]
+        ),
+        timeout=120,
+    ).results[0]
+    rng = np.random.default_rng(0)
+    gt_pts = data.sample_surface(gt, POINTS, rng)[0]
+    cds = {}
+    for name, r in (("plain", plain), ("carved", carved)):
+        assert not r.HasField("error"), r.error.message
+        mesh = convert.from_mesh(r.mesh, "mesh")
+        tm = trimesh.Trimesh(mesh.vertices, mesh.faces)
+        cds[name] = _chamfer_mm(data.sample_surface(tm, POINTS, rng)[0], gt_pts)
+        # completed surface the camera saw empty, by more than the carving margin and a grid
+        # cell (6 mm), away from silhouettes (2 pooled pixels)
+        free = observed_free(mesh.vertices, depth, k, cam, margin=0.02, guard_px=2)
+        cds[name + "_free_fraction"] = float(free.mean())
+        cds[name + "_below_table"] = float((mesh.vertices[:, 2] < -0.005).mean())
+    # measured: plain 0.99 % of the vertices seen-empty, carved 0 (bottle; bowl 0.46 % -> 0,
+    # hammer 33 % -> 0.19 %); Chamfer 5.36 -> 5.22 mm
+    assert cds["carved_free_fraction"] <= 0.001, cds
+    assert cds["carved_free_fraction"] < cds["plain_free_fraction"], cds
+    assert cds["carved_below_table"] == 0.0, cds
+    assert cds["carved"] <= cds["plain"] + 0.5, cds
+
+
+def test_bad_depth_is_invalid_argument(random_server):
+    stub, _ = random_server
+    p, cam = _sphere_view()
+    cases = {
+        "negative": -np.ones((120, 160), np.float32),
+        "too large": np.ones((481, 640), np.float32),
+        "infinite": np.full((120, 160), np.inf, np.float32),
+    }
+    for name, d in cases.items():
+        item = _item(p, cam, depth=convert.to_tensor(d))
+        code, details = _code(stub.Complete, pb.CompleteRequest(category="bottle", items=[item]))
+        assert code == grpc.StatusCode.INVALID_ARGUMENT, name
+        assert details.startswith("items[0].depth"), (name, details)
+    ok = _item(p, cam, depth=convert.to_tensor(np.full((120, 160), np.nan, np.float32)))
+    resp = stub.Complete(pb.CompleteRequest(category="bottle", items=[ok], resolution=17))
+    assert len(resp.results) == 1

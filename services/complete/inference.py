@@ -18,8 +18,12 @@ the camera pose, the table plane) ``Completer.complete`` does, per item:
    ``score = exp(-(surface_error_m / surface_scale_m + free_space_violation / free_scale))``,
    in (0, 1], higher is better; the best is chosen.
 4. **Surface**: the chosen hypothesis' SDF on a ``coarse_resolution``^3 grid (33) over the cube,
-   refined ``refine``x (65^3) within 1.5 coarse cells of the surface; scikit-image marching
-   cubes; the largest connected pieces kept; to the world frame.
+   refined ``refine``x (65^3) within 1.5 coarse cells of the surface; **carved**: inside grid
+   points below the table, and, when the item carries the scene's depth image, inside points
+   the camera saw to be empty (in front of their pixel's observed depth by more than
+   ``carve_margin_m``: space beyond the object's own pixels, which the probes of step 3 do not
+   reach) are set outside; scikit-image marching cubes; the largest connected pieces kept; to
+   the world frame.
 5. **Alignment**: Open3D point-to-plane ICP of the observed points onto the camera-facing part of
    the completed surface (correspondences within ``icp_max_distance_m``); the correction is kept
    only if it is small (``icp_max_translation_m``, ``icp_max_rotation_deg``) and improves the
@@ -48,7 +52,8 @@ import torch
 import torch.nn.functional as F
 import trimesh
 
-from scgrasp.types import Plane
+from scgrasp.geometry import observed_free
+from scgrasp.types import CameraIntrinsics, Plane
 from services.complete.data import canonical_from_observation, sample_surface
 from services.complete.model import CompletionModel, extract_surface
 
@@ -87,6 +92,12 @@ class InferenceConfig:
     refine_prior: float = 1e-4
     refine_queries: int = 768  # every k-th of the scoring queries, at most this many
     keep_component_fraction: float = 0.2  # keep pieces with >= this fraction of the largest area
+    # carving of the chosen SDF grid before marching cubes: inside points below the table, and
+    # (with the scene depth) inside points the camera saw empty, in front of the observed depth by
+    # more than ``carve_margin_m`` (depth noise), become outside
+    carve: bool = True
+    carve_margin_m: float = 0.01
+    carve_guard_px: int = 1  # of the depth image as sent (4 x 4 pooled: ~4 mm at 0.9 m)
     icp: bool = True
     icp_max_distance_m: float = 0.01
     icp_max_translation_m: float = 0.015  # largest displacement of an observed point
@@ -104,6 +115,10 @@ class Observation:
         table: the support plane (its normal is gravity's up); default z = 0, +z up.
         num_hypotheses: 0 = the config's default.
         seed: start noise and subsampling of this item.
+        depth: optional (H', W') float32 metric depth of the whole scene from that camera (any
+            downsampling of its image, NaN = unknown): the completion is carved where it saw
+            empty space (``geometry.observed_free``). Needs ``intrinsics``.
+        intrinsics: the camera's ``CameraIntrinsics`` (full-size image).
     """
 
     points: np.ndarray
@@ -111,6 +126,8 @@ class Observation:
     table: Plane = field(default_factory=Plane)
     num_hypotheses: int = 0
     seed: int = 0
+    depth: np.ndarray | None = None
+    intrinsics: CameraIntrinsics | None = None
 
 
 @dataclass
@@ -551,17 +568,69 @@ class Completer:
                 opt.step()
         return planes.detach(), g.detach()
 
-    def _mesh(self, it: _Item, grid: np.ndarray, origin: np.ndarray, spacing: float, timings: dict):
-        """Marching cubes, world frame, ICP alignment, surface samples -> result (or an error)."""
+    def _carve(
+        self,
+        it: _Item,
+        grid: np.ndarray,
+        origin: np.ndarray,
+        spacing: float,
+        world_from_grid: np.ndarray,
+    ) -> tuple[np.ndarray, dict]:
+        """Carve an (n, n, n) SDF grid (grid point [0, 0, 0] at ``origin`` in the frame that
+        ``world_from_grid`` maps to the world): inside points below the table, or where the
+        camera saw empty space, are set one cell outside.
+        Returns (grid, {"carved_table": count, "carved_free": count})."""
         cfg = self.config
-        t1 = time.perf_counter()
+        info = {"carved_table": 0, "carved_free": 0}
+        if not cfg.carve:
+            return grid, info
+        idx = np.argwhere(grid < 0)
+        if len(idx) == 0:
+            return grid, info
+        pts = transform(world_from_grid, origin + spacing * idx)
+        obs = it.obs
+        n = np.asarray(obs.table.normal, dtype=float)
+        out = pts @ (n / np.linalg.norm(n)) < float(obs.table.offset)
+        info["carved_table"] = int(out.sum())
+        if obs.depth is not None and obs.intrinsics is not None:
+            free = observed_free(
+                pts,
+                obs.depth,
+                obs.intrinsics,
+                np.asarray(obs.camera_to_world, dtype=float),
+                cfg.carve_margin_m,
+                cfg.carve_guard_px,
+            )
+            info["carved_free"] = int((free & ~out).sum())
+            out |= free
+        if out.any():
+            grid = grid.copy()
+            grid[tuple(idx[out].T)] = spacing
+        return grid, info
+
+    def _surface(
+        self, grid: np.ndarray, origin: np.ndarray, spacing: float, world_from_grid: np.ndarray
+    ) -> trimesh.Trimesh | None:
+        """Marching cubes of a grid, to the world, large pieces only, outward (None: empty)."""
         verts, faces = extract_surface(grid, origin, spacing)
         if len(faces) == 0:
-            return "no surface: the SDF does not change sign in the cube"
-        mesh = trimesh.Trimesh(transform(it.world_from_canonical, verts), faces, process=True)
-        mesh = keep_large_pieces(mesh, cfg.keep_component_fraction)
+            return None
+        mesh = trimesh.Trimesh(transform(world_from_grid, verts), faces, process=True)
+        mesh = keep_large_pieces(mesh, self.config.keep_component_fraction)
         if mesh.volume < 0:
             mesh.invert()
+        return mesh
+
+    def _mesh(self, it: _Item, grid: np.ndarray, origin: np.ndarray, spacing: float, timings: dict):
+        """Carving, marching cubes, world frame, ICP alignment (then carving again where the
+        correction moved the shape), surface samples -> result (or an error)."""
+        cfg = self.config
+        t1 = time.perf_counter()
+        w = it.world_from_canonical
+        carved_grid, carved = self._carve(it, grid, origin, spacing, w)
+        mesh = self._surface(carved_grid, origin, spacing, w)
+        if mesh is None:
+            return "no surface: the SDF does not change sign in the cube (or all of it carved)"
         t2 = time.perf_counter()
         cam_w = np.asarray(it.obs.camera_to_world, dtype=float)[:3, 3]
         obs_w = np.asarray(it.obs.points, dtype=float)
@@ -572,8 +641,15 @@ class Completer:
                 subsample(obs_w, min(len(obs_w), 2048), it.rng), pts, nrm, cam_w, cfg
             )
             if meta["icp_applied"]:
-                mesh.apply_transform(corr)
+                # the observed free space stays where it is: carve the moved shape afresh
+                moved_grid, moved = self._carve(it, grid, origin, spacing, corr @ w)
+                again = self._surface(moved_grid, origin, spacing, corr @ w)
+                if again is not None:
+                    mesh, carved = again, moved
+                else:
+                    mesh.apply_transform(corr)
             meta["icp_correction"] = corr.tolist()
+        meta.update(carved)
         t3 = time.perf_counter()
         pts, nrm = sample_surface(mesh, cfg.surface_samples, it.rng)
         timings.update(marching_cubes=t2 - t1, align=t3 - t2, surface=time.perf_counter() - t3)
@@ -583,7 +659,7 @@ class Completer:
             surface_points=pts.astype(np.float32),
             surface_normals=nrm.astype(np.float32),
             hypotheses=[],
-            object_to_world=it.world_from_canonical,
+            object_to_world=w,
             timings=timings,
             metadata=meta,
         )

@@ -12,6 +12,7 @@ from __future__ import annotations
 import time
 
 import grpc
+import numpy as np
 
 from scgrasp import convert
 from scgrasp.api.v1 import complete_pb2 as pb
@@ -53,7 +54,29 @@ def observation_from_pb(item: pb.CompleteItem, field: str, max_hypotheses: int) 
     h = item.num_hypotheses
     if not 0 <= h <= max_hypotheses:
         raise InvalidArgument(f"{field}.num_hypotheses", f"must be in [0, {max_hypotheses}]")
-    return Observation(cloud.points, camera.camera_to_world, table, h, int(item.seed))
+    depth = None
+    if not convert.is_empty(item.depth):
+        depth = convert.from_tensor(
+            item.depth, f"{field}.depth", dtype=("float32", "float64"), ndim=2
+        ).astype(np.float32)
+        k = camera.intrinsics
+        hp, wp = depth.shape
+        if not (1 <= hp <= k.height and 1 <= wp <= k.width):
+            raise InvalidArgument(
+                f"{field}.depth",
+                f"size {wp}x{hp} must be between 1x1 and the camera's {k.width}x{k.height}",
+            )
+        if np.isinf(depth).any() or (np.nan_to_num(depth) < 0).any():
+            raise InvalidArgument(f"{field}.depth", "values must be >= 0 metres or NaN (unknown)")
+    return Observation(
+        cloud.points,
+        camera.camera_to_world,
+        table,
+        h,
+        int(item.seed),
+        depth=depth,
+        intrinsics=camera.intrinsics,
+    )
 
 
 def result_pb(r: CompletionResult) -> pb.CompleteResult:

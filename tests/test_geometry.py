@@ -1,0 +1,47 @@
+"""Shared geometry helpers: depth pooling and the observed free space."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from scgrasp.geometry import look_at, observed_free, pool_depth
+from scgrasp.types import CameraIntrinsics
+
+
+def test_pool_depth_keeps_the_nearest_valid_depth():
+    d = np.full((4, 6), 2.0, np.float32)
+    d[0, 0], d[1, 1] = 1.5, np.nan
+    d[2:, 3:] = np.nan  # a block with no valid pixel
+    d[2, 0] = 0.0  # zero is missing too
+    p = pool_depth(d, 2)
+    assert p.shape == (2, 3)
+    assert p[0, 0] == 1.5 and p[1, 0] == 2.0
+    assert np.isnan(p[1, 2]) and not np.isnan(p[0, 2])
+
+
+def test_observed_free_in_front_of_a_wall_only():
+    k = CameraIntrinsics()
+    cam = look_at([0.0, 0.0, 1.0], [0.0, 0.0, 0.0], up=(0.0, 1.0, 0.0))  # looks down -z
+    depth = np.full((k.height // 4, k.width // 4), 1.0, np.float32)  # the floor z = 0
+    depth[:, : depth.shape[1] // 2] = np.nan  # left half unknown
+    depth[:10, :] = 0.3  # a nearer surface along the top rows
+    ex = cam[:3, 0]  # image +u in the world
+    pts = np.array(
+        [
+            [0.0, 0.0, 0.5] + 0.05 * ex,  # halfway down, right half: free
+            [0.0, 0.0, -0.1] + 0.05 * ex,  # below the floor: not free
+            [0.0, 0.0, 0.005] + 0.05 * ex,  # within the margin: not free
+            [0.0, 0.0, 0.5] - 0.05 * ex,  # unknown pixel
+            [5.0, 0.0, 0.5],  # outside the image
+            [0.0, 0.0, 2.0],  # behind the camera
+        ]
+    )
+    free = observed_free(pts, depth, k, cam, margin=0.01)
+    np.testing.assert_array_equal(free, [True, False, False, False, False, False])
+    # the guard: a point half a pooled pixel below the nearer surface's edge (its pixel sees the
+    # floor, a neighbour the nearer surface) is not claimed
+    ey = cam[:3, 1]  # image +v in the world
+    row10 = (10 * 4 + 2 - k.cy) / k.fy * 0.5  # camera y of the middle of pooled row 10 at z 0.5
+    near_edge = np.array([[0.0, 0.0, 0.5]]) + row10 * ey + 0.05 * ex
+    assert observed_free(near_edge, depth, k, cam, 0.01)[0]
+    assert not observed_free(near_edge, depth, k, cam, 0.01, guard_px=1)[0]
