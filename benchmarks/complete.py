@@ -304,6 +304,15 @@ def main(argv: list[str] | None = None) -> int:
         help="send the scene depth pooled NxN (as the orchestrator) for free-space carving; 0: not",
     )
     ap.add_argument("--no-carve", action="store_true", help="no carving at all (table included)")
+    ap.add_argument("--carve-guard-px", type=int, default=d.carve_guard_px)
+    ap.add_argument("--carve-margin", type=float, default=d.carve_margin_m, help="metres")
+    ap.add_argument(
+        "--refine-scene-free",
+        type=int,
+        default=d.refine_scene_free,
+        help="seen-empty inside points added to the refinement's probes (0: none)",
+    )
+    ap.add_argument("--refine-scene-grid", type=int, default=d.refine_scene_grid)
     ap.add_argument("--template-shapes", type=int, default=50)
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     ap.add_argument("--no-batch", action="store_true", help="skip the batch-size measurement")
@@ -331,6 +340,10 @@ def main(argv: list[str] | None = None) -> int:
             refine_lr=a.refine_lr,
             refine_queries=a.refine_queries,
             carve=not a.no_carve,
+            carve_guard_px=a.carve_guard_px,
+            carve_margin_m=a.carve_margin,
+            refine_scene_free=a.refine_scene_free,
+            refine_scene_grid=a.refine_scene_grid,
         ),
     )
     have = set(registry.categories()) & set(cats)
@@ -507,6 +520,10 @@ def main(argv: list[str] | None = None) -> int:
             "refine_queries": a.refine_queries,
             "free_space_pool": a.free_space_pool,
             "carve": not a.no_carve,
+            "carve_guard_px": a.carve_guard_px,
+            "carve_margin_m": a.carve_margin,
+            "refine_scene_free": a.refine_scene_free,
+            "refine_scene_grid": a.refine_scene_grid,
             "threads": a.threads,
             "checkpoints": a.checkpoints,
             "objects": a.objects or "procedural test split",

@@ -61,11 +61,13 @@ def _client_worker(
     timeout_s: float,
     out,
     backoff_s: float = 0.0,
+    per_client_channels: bool = True,
 ) -> None:
     """Child process: `concurrency` threads send PlanGrasps for `seconds` after a warm-up; a
-    thread whose request failed waits `backoff_s` before the next (overload)."""
+    thread whose request failed waits `backoff_s` before the next (overload). Each thread is
+    one client with its own connection (``per_client_channels``; else all share one)."""
     req = opb.PlanRequest.FromString(request_bytes)
-    stub = orchestrator_pb2_grpc.OrchestratorServiceStub(make_channel(address))
+    shared = orchestrator_pb2_grpc.OrchestratorServiceStub(make_channel(address))
     t_start = time.monotonic()
     t_measure = t_start + warmup_s
     t_end = t_measure + seconds
@@ -73,6 +75,10 @@ def _client_worker(
     lock = threading.Lock()
 
     def loop():
+        stub = shared
+        if per_client_channels:
+            channel = make_channel(address, own_connection=True)
+            stub = orchestrator_pb2_grpc.OrchestratorServiceStub(channel)
         while True:
             t0 = time.monotonic()
             if t0 >= t_end:
@@ -206,11 +212,28 @@ def _stage_summary(before: dict, after: dict) -> dict:
 
 
 def run_level(
-    target: Target, request_bytes, concurrency, seconds, warmup_s, timeout_s, backoff_s=0.0
+    target: Target,
+    request_bytes,
+    concurrency,
+    seconds,
+    warmup_s,
+    timeout_s,
+    backoff_s=0.0,
+    per_client_channels=True,
 ) -> dict:
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    args = (target.address, request_bytes, concurrency, seconds, warmup_s, timeout_s, q, backoff_s)
+    args = (
+        target.address,
+        request_bytes,
+        concurrency,
+        seconds,
+        warmup_s,
+        timeout_s,
+        q,
+        backoff_s,
+        per_client_channels,
+    )
     p = ctx.Process(target=_client_worker, args=args)
     p.start()
     time.sleep(warmup_s)
@@ -251,6 +274,7 @@ def sweep(
     warmup_s,
     timeout_s,
     request_bytes,
+    per_client_channels: bool = True,
 ) -> list[dict]:
     target = start(batching)
     try:
@@ -258,7 +282,9 @@ def sweep(
         warm.PlanGrasps(opb.PlanRequest.FromString(request_bytes), timeout=300)  # models loaded
         rows = []
         for c in levels:
-            row = run_level(target, request_bytes, c, seconds, warmup_s, timeout_s)
+            row = run_level(
+                target, request_bytes, c, seconds, warmup_s, timeout_s, 0.0, per_client_channels
+            )
             row["batching"] = batching
             row.pop("results")
             rows.append(row)
@@ -280,13 +306,16 @@ def overload(
     warmup_s: float,
     timeout_s: float,
     request_bytes,
+    per_client_channels: bool = True,
 ) -> dict:
     """More clients than the stack holds (the stage queues, ``max_queue`` each, and the
     orchestrator's ``max_concurrent_rpcs``), each sending again at once after an answer and 1 s
     after a rejection: how fast RESOURCE_EXHAUSTED comes while the stack is full."""
     target = start(True)
     try:
-        row = run_level(target, request_bytes, clients, seconds, warmup_s, timeout_s, 1.0)
+        row = run_level(
+            target, request_bytes, clients, seconds, warmup_s, timeout_s, 1.0, per_client_channels
+        )
     finally:
         target.stop()
     results = row.pop("results")
@@ -359,6 +388,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--metrics-urls", default="", help="comma-separated /metrics of its services")
     ap.add_argument("--cores", type=int, default=os.cpu_count() or 1, help="the stack's CPUs")
     ap.add_argument("--overload", type=int, default=192, help="overload clients (0: skip)")
+    ap.add_argument(
+        "--channels",
+        default="per-client",
+        choices=["per-client", "shared"],
+        help="each client thread its own connection (as separate clients), or one for all",
+    )
     ap.add_argument("--name", default="load")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
@@ -373,10 +408,13 @@ def main(argv: list[str] | None = None) -> int:
         start = target_factory("remote", args.address, urls)
     request = make_request()
     rows = []
+    per_client = args.channels == "per-client"
     for batching in modes:
-        rows += sweep(start, batching, levels, args.seconds, args.warmup, args.timeout, request)
+        rows += sweep(
+            start, batching, levels, args.seconds, args.warmup, args.timeout, request, per_client
+        )
     burst = (
-        overload(start, args.overload, args.seconds, args.warmup, args.timeout, request)
+        overload(start, args.overload, args.seconds, args.warmup, args.timeout, request, per_client)
         if args.overload
         else None
     )
@@ -398,6 +436,7 @@ def main(argv: list[str] | None = None) -> int:
             "scene": str(SCENE),
             "stack": args.stack,
             "overload_clients": args.overload,
+            "channels": args.channels,
         },
         "plan_ms_p50": c1["latency_ms"]["p50"] if c1 else float("nan"),
         "cpu_s_per_request": c1["cpu_s_per_request"] if c1 else float("nan"),

@@ -5,7 +5,9 @@ on the same scenes: success per category and on average.
     python -m benchmarks pick [--trials-per-category 10] [--objects DIR] [--address ORCH
                                --executor EXEC]
 
-A trial succeeds when the executed grasp holds the PROMPTED object for 5 s after the lift.
+A trial succeeds when the executed grasp holds the PROMPTED object for 5 s after the lift (or
+another object the prompt describes as well: the same colour and label, e.g. two green apples).
+A scene the executor cannot build at the trial's clutter level is redrawn (seed + 500, + 1000).
 Each scene is built twice from its seed, once per mode, so both modes see the same scene.
 """
 
@@ -31,6 +33,7 @@ CLUTTER = {"normal": epb.CLUTTER_NORMAL, "hard": epb.CLUTTER_HARD}
 LAYOUT_OF = {"can": "A", "box": "A", "hammer": "B", "bowl": "B", "apple": "B", "bottle": "B"}
 OUTCOME = {v: k.removeprefix("OUTCOME_").lower() for k, v in epb.AttemptOutcome.items()}
 BASE_SEED = 1_300_000  # the procedural test split
+REDRAWS, REDRAW_STRIDE = 2, 500  # an unbuildable scene: seed + 500, + 1000 (k < 500 per category)
 
 
 def settings_for(category: str, k: int) -> tuple[str, str]:
@@ -48,9 +51,6 @@ def run_trial(
     completion: bool,
     timeout_s: float,
 ) -> dict:
-    req = epb.ResetRequest(seed=seed, layout=layout, clutter=CLUTTER[clutter], depth_noise=True)
-    if layout == "random":
-        req.target_category = category
     row = {
         "category": category,
         "seed": seed,
@@ -58,19 +58,27 @@ def run_trial(
         "clutter": clutter,
         "completion": completion,
     }
-    try:
-        scene = ex.Reset(req, timeout=120).scene
-    except grpc.RpcError as e:  # a clutter band no placement of these objects reaches
-        return {**row, "success": False, "outcome": "scene_unbuildable", "detail": e.details()}
+    scene, why = None, ""
+    # a clutter band no placement of these objects reaches: the next scenes of this trial
+    for j in range(REDRAWS + 1):
+        req = epb.ResetRequest(
+            seed=seed + REDRAW_STRIDE * j,
+            layout=layout,
+            clutter=CLUTTER[clutter],
+            depth_noise=True,
+        )
+        if layout == "random":
+            req.target_category = category
+        try:
+            scene = ex.Reset(req, timeout=120).scene
+            row["scene_seed"] = req.seed
+            break
+        except grpc.RpcError as e:
+            why = e.details()
+    if scene is None:
+        return {**row, "success": False, "outcome": "scene_unbuildable", "detail": why}
     cands = [o for o in scene.objects if o.category == category]
     target = next((o for o in cands if o.is_target), cands[0] if cands else None)
-    row = {
-        "category": category,
-        "seed": seed,
-        "layout": layout,
-        "clutter": clutter,
-        "completion": completion,
-    }
     if target is None:
         return {**row, "success": False, "outcome": "no_target_in_scene"}
     prompt = f"{target.color_name} {target.label}"
@@ -97,9 +105,14 @@ def run_trial(
     tried = [a for a in r.attempts if a.outcome != epb.OUTCOME_SKIPPED]
     final = tried[-1] if tried else None
     held = final.held_object_id if final else ""
-    ok = bool(r.success and held == target.id)
+    # objects the prompt describes as well as the target (same colour and label): holding one
+    # of them is what was asked
+    matching = {
+        o.id for o in scene.objects if (o.color_name, o.label) == (target.color_name, target.label)
+    }
+    ok = bool(r.success and held in matching)
     outcome = OUTCOME[final.outcome] if final else "no_grasp"
-    if r.success and held != target.id:
+    if r.success and held not in matching:
         outcome = "wrong_object"
     return {
         **row,
@@ -171,7 +184,9 @@ def main(argv: list[str] | None = None) -> int:
         "base_seed": args.seed,
         "objects": args.objects or "procedural (test split)",
         "trial_settings": "k % 3: random/normal, random/hard, paper layout/normal",
-        "success": "the prompted object held 5 s after the lift",
+        "success": "the prompted object (or one the prompt describes as well: same colour and "
+        "label) held 5 s after the lift",
+        "unbuildable_scenes": f"redrawn up to {REDRAWS} times (seed + {REDRAW_STRIDE} j)",
         "stack": "embedded" if stack else address,
         "categories": categories,
     }

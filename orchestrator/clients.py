@@ -27,12 +27,20 @@ SERVICE_CONFIG = {
 }
 
 
-def make_channel(target: str, max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> grpc.Channel:
-    """An insecure channel to ``target`` ("host:port" or "dns:///name:port")."""
+def make_channel(
+    target: str, max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES, *, own_connection=False
+) -> grpc.Channel:
+    """An insecure channel to ``target`` ("host:port" or "dns:///name:port").
+
+    Channels of one process to one target share their connections (gRPC's global subchannel
+    pool); ``own_connection`` gives this one its own, as a separate client process would have.
+    """
     options = [
         *channel_options(max_message_bytes),
         ("grpc.service_config", json.dumps(SERVICE_CONFIG)),
         ("grpc.enable_retries", 1),
         ("grpc.keepalive_time_ms", 30_000),
     ]
+    if own_connection:
+        options.append(("grpc.use_local_subchannel_pool", 1))
     return grpc.insecure_channel(target, options=options)

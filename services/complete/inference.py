@@ -91,13 +91,17 @@ class InferenceConfig:
     refine_free_weight: float = 1.0
     refine_prior: float = 1e-4
     refine_queries: int = 768  # every k-th of the scoring queries, at most this many
+    # with the scene depth: the chosen shape's inside points (on a refine_scene_grid^3 grid) that
+    # the camera saw empty join the refinement's free-space probes (at most this many; 0 = off)
+    refine_scene_free: int = 256
+    refine_scene_grid: int = 17
     keep_component_fraction: float = 0.2  # keep pieces with >= this fraction of the largest area
     # carving of the chosen SDF grid before marching cubes: inside points below the table, and
     # (with the scene depth) inside points the camera saw empty, in front of the observed depth by
     # more than ``carve_margin_m`` (depth noise), become outside
     carve: bool = True
     carve_margin_m: float = 0.01
-    carve_guard_px: int = 1  # of the depth image as sent (4 x 4 pooled: ~4 mm at 0.9 m)
+    carve_guard_px: int = 0  # 1 (a 4 x 4 pooled pixel, ~6 mm at 0.9 m) was worse: hammer 5.0 -> 6.5 mm
     icp: bool = True
     icp_max_distance_m: float = 0.01
     icp_max_translation_m: float = 0.015  # largest displacement of an observed point
@@ -500,8 +504,42 @@ class Completer:
             out.append(scores)
         return out
 
-    def _refine(self, items: list[_Item], z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Fit the chosen latents (K, D) to their observations (see ``InferenceConfig``).
+    def _seen_empty_inside(
+        self, items: list[_Item], planes: torch.Tensor, g: torch.Tensor
+    ) -> list[np.ndarray]:
+        """Per item, up to ``refine_scene_free`` canonical points (M, 3) inside its shape
+        (``planes``, ``g``: one per item) that its camera saw empty (none without a depth)."""
+        cfg = self.config
+        out = [np.zeros((0, 3))] * len(items)
+        todo = [i for i, it in enumerate(items) if it.obs.depth is not None and it.obs.intrinsics]
+        if not todo or cfg.refine_scene_free <= 0:
+            return out
+        sel = torch.tensor(todo)
+        grids, origin, spacing, _ = multilevel_sdf_grids(
+            self.model, planes[sel], g[sel], grid_levels(cfg.refine_scene_grid)
+        )
+        for j, i in enumerate(todo):
+            it = items[i]
+            pts = origin + spacing * np.argwhere(grids[j] < 0)
+            free = observed_free(
+                transform(it.world_from_canonical, pts),
+                it.obs.depth,
+                it.obs.intrinsics,
+                np.asarray(it.obs.camera_to_world, dtype=float),
+                cfg.carve_margin_m,
+                cfg.carve_guard_px,
+            )
+            pts = pts[free]
+            if len(pts) > cfg.refine_scene_free:
+                pts = pts[it.rng.choice(len(pts), cfg.refine_scene_free, replace=False)]
+            out[i] = pts
+        return out
+
+    def _refine(
+        self, items: list[_Item], z: torch.Tensor, extra_free: list[np.ndarray] | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Fit the chosen latents (K, D) to their observations (see ``InferenceConfig``);
+        ``extra_free``: more free-space probes per item (canonical (M, 3)).
 
         Returns the refined (planes, codes). Gradients flow to the latent only.
         """
@@ -517,6 +555,16 @@ class Completer:
             free[i, it.n_surface : len(it.queries)] = 1.0
         stride = max(1, math.ceil(width / cfg.refine_queries))
         q, on, free = q[:, ::stride], on[:, ::stride], free[:, ::stride]
+        extra = max((len(e) for e in extra_free or []), default=0)
+        if extra:
+            qe = torch.zeros(len(items), extra, 3)
+            fe = torch.zeros(len(items), extra)
+            for i, e in enumerate(extra_free):
+                qe[i, : len(e)] = torch.as_tensor(e, dtype=torch.float32)
+                fe[i, : len(e)] = 1.0
+            q = torch.cat([q, qe], 1)
+            on = torch.cat([on, torch.zeros_like(fe)], 1)
+            free = torch.cat([free, fe], 1)
         if cfg.refine_space == "planes":
             return self._refine_planes(q, on, free, *m.vae.decode(z))
         x0 = ((z - d.latent_mean) / d.latent_std).detach()
@@ -702,7 +750,8 @@ class Completer:
         planes, g = planes[sel], g[sel]
         refined = z is not None and self.config.refine_steps > 0
         if refined:
-            planes, g = self._refine(items, z[sel])
+            extra = self._seen_empty_inside(items, planes, g)
+            planes, g = self._refine(items, z[sel], extra)
         t_ref = time.perf_counter()
         shared["refine"] = (t_ref - t3) / n
         levels = grid_levels(resolution or self.config.resolution)
