@@ -101,7 +101,7 @@ class InferenceConfig:
     # more than ``carve_margin_m`` (depth noise), become outside
     carve: bool = True
     carve_margin_m: float = 0.01
-    carve_guard_px: int = 0  # 1 (a 4 x 4 pooled pixel, ~6 mm at 0.9 m) was worse: hammer 5.0 -> 6.5 mm
+    carve_guard_px: int = 0  # 1 (a 4 x 4 pooled pixel, ~6 mm at 0.9 m): hammer 5.0 -> 6.5 mm
     icp: bool = True
     icp_max_distance_m: float = 0.01
     icp_max_translation_m: float = 0.015  # largest displacement of an observed point
