@@ -312,7 +312,13 @@ def main(argv: list[str] | None = None) -> int:
         default=d.refine_scene_free,
         help="seen-empty inside points added to the refinement's probes (0: none)",
     )
-    ap.add_argument("--refine-scene-grid", type=int, default=d.refine_scene_grid)
+    ap.add_argument("--rank-grid", type=int, default=d.rank_grid, help="seen-empty ranking grid")
+    ap.add_argument(
+        "--seen-empty-scale",
+        type=float,
+        default=d.seen_empty_scale,
+        help="rank hypotheses by their seen-empty volume too (0: not)",
+    )
     ap.add_argument("--template-shapes", type=int, default=50)
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     ap.add_argument("--no-batch", action="store_true", help="skip the batch-size measurement")
@@ -343,7 +349,8 @@ def main(argv: list[str] | None = None) -> int:
             carve_guard_px=a.carve_guard_px,
             carve_margin_m=a.carve_margin,
             refine_scene_free=a.refine_scene_free,
-            refine_scene_grid=a.refine_scene_grid,
+            rank_grid=a.rank_grid,
+            seen_empty_scale=a.seen_empty_scale,
         ),
     )
     have = set(registry.categories()) & set(cats)
@@ -523,7 +530,8 @@ def main(argv: list[str] | None = None) -> int:
             "carve_guard_px": a.carve_guard_px,
             "carve_margin_m": a.carve_margin,
             "refine_scene_free": a.refine_scene_free,
-            "refine_scene_grid": a.refine_scene_grid,
+            "rank_grid": a.rank_grid,
+            "seen_empty_scale": a.seen_empty_scale,
             "threads": a.threads,
             "checkpoints": a.checkpoints,
             "objects": a.objects or "procedural test split",

@@ -77,6 +77,10 @@ class InferenceConfig:
     probe_offsets_m: tuple[float, ...] = (0.01, 0.02, 0.04)
     surface_scale_m: float = 0.003
     free_scale: float = 0.1
+    # with the scene depth: a hypothesis is also ranked by the fraction of its volume (on a
+    # rank_grid^3 grid) that the camera saw empty, exp(-fraction / seen_empty_scale)
+    seen_empty_scale: float = 0.1
+    rank_grid: int = 17
     surface_samples: int = 2048
     # test-time refinement of the chosen hypothesis (diffusion mode): Adam on the standardised
     # latent ("latent": every step decodes it through the VAE) or directly on the triplane and
@@ -91,10 +95,9 @@ class InferenceConfig:
     refine_free_weight: float = 1.0
     refine_prior: float = 1e-4
     refine_queries: int = 768  # every k-th of the scoring queries, at most this many
-    # with the scene depth: the chosen shape's inside points (on a refine_scene_grid^3 grid) that
-    # the camera saw empty join the refinement's free-space probes (at most this many; 0 = off)
+    # with the scene depth: the chosen shape's inside points (on the rank_grid^3 grid) that the
+    # camera saw empty join the refinement's free-space probes (at most this many; 0 = off)
     refine_scene_free: int = 256
-    refine_scene_grid: int = 17
     keep_component_fraction: float = 0.2  # keep pieces with >= this fraction of the largest area
     # carving of the chosen SDF grid before marching cubes: inside points below the table, and
     # (with the scene depth) inside points the camera saw empty, in front of the observed depth by
@@ -142,6 +145,7 @@ class HypothesisScore:
     free_space_violation: float
     score: float
     chosen: bool = False
+    seen_empty_fraction: float = 0.0  # of its volume (a 17^3 grid), with the scene depth
 
 
 @dataclass
@@ -392,6 +396,7 @@ class _Item:
     rng: np.random.Generator
     queries: np.ndarray | None = None  # (Q, 3) canonical: scoring points, then probes
     n_surface: int = 0  # how many of ``queries`` are observed points
+    seen_empty: list[np.ndarray] = field(default_factory=list)  # per hypothesis (M, 3) canonical
 
 
 class Completer:
@@ -488,6 +493,7 @@ class Completer:
             pad[i, : len(q)] = q
         sdf = batched_sdf(self.model, planes, g, torch.as_tensor(pad, dtype=torch.float32))
         sdf = sdf.numpy()
+        seen_empty = self._seen_empty(items, planes, g)
         out, row = [], 0
         for it, ns in zip(items, n_surf, strict=True):
             nq = ns + min(cfg.probe_points, len(it.partial)) * len(cfg.probe_offsets_m)
@@ -496,31 +502,38 @@ class Completer:
                 s = sdf[row, :nq]
                 err = float(np.abs(s[:ns]).mean())
                 viol = float((s[ns:] < 0).mean())
-                sc = math.exp(-(err / cfg.surface_scale_m + viol / cfg.free_scale))
-                scores.append(HypothesisScore(err, viol, sc))
+                se = float(seen_empty[row])
+                penalty = se / cfg.seen_empty_scale if cfg.seen_empty_scale > 0 else 0.0
+                sc = math.exp(-(err / cfg.surface_scale_m + viol / cfg.free_scale + penalty))
+                scores.append(HypothesisScore(err, viol, sc, seen_empty_fraction=se))
                 row += 1
             best = int(np.argmax([h.score for h in scores]))
             scores[best].chosen = True
             out.append(scores)
         return out
 
-    def _seen_empty_inside(
-        self, items: list[_Item], planes: torch.Tensor, g: torch.Tensor
-    ) -> list[np.ndarray]:
-        """Per item, up to ``refine_scene_free`` canonical points (M, 3) inside its shape
-        (``planes``, ``g``: one per item) that its camera saw empty (none without a depth)."""
+    def _seen_empty(self, items: list[_Item], planes: torch.Tensor, g: torch.Tensor) -> np.ndarray:
+        """(M,) per hypothesis (rows as ``planes``) the fraction of its inside points on a
+        ``rank_grid``^3 grid that its item's camera saw empty (0 for items without depth).
+        Those points (canonical) are kept per item and hypothesis in ``_Item.seen_empty``."""
         cfg = self.config
-        out = [np.zeros((0, 3))] * len(items)
-        todo = [i for i, it in enumerate(items) if it.obs.depth is not None and it.obs.intrinsics]
-        if not todo or cfg.refine_scene_free <= 0:
+        out = np.zeros(len(planes))
+        rows, row = [], 0
+        for it in items:
+            it.seen_empty = [np.zeros((0, 3))] * it.hyps
+            if it.obs.depth is not None and it.obs.intrinsics is not None:
+                rows.extend((row + k, k, it) for k in range(it.hyps))
+            row += it.hyps
+        if not rows or not cfg.carve:
             return out
-        sel = torch.tensor(todo)
+        sel = torch.tensor([r for r, _, _ in rows])
         grids, origin, spacing, _ = multilevel_sdf_grids(
-            self.model, planes[sel], g[sel], grid_levels(cfg.refine_scene_grid)
+            self.model, planes[sel], g[sel], [cfg.rank_grid]
         )
-        for j, i in enumerate(todo):
-            it = items[i]
-            pts = origin + spacing * np.argwhere(grids[j] < 0)
+        for (r, k, it), grid in zip(rows, grids, strict=True):
+            pts = origin + spacing * np.argwhere(grid < 0)
+            if len(pts) == 0:
+                continue
             free = observed_free(
                 transform(it.world_from_canonical, pts),
                 it.obs.depth,
@@ -529,10 +542,8 @@ class Completer:
                 cfg.carve_margin_m,
                 cfg.carve_guard_px,
             )
-            pts = pts[free]
-            if len(pts) > cfg.refine_scene_free:
-                pts = pts[it.rng.choice(len(pts), cfg.refine_scene_free, replace=False)]
-            out[i] = pts
+            out[r] = float(free.mean())
+            it.seen_empty[k] = pts[free]
         return out
 
     def _refine(
@@ -750,7 +761,12 @@ class Completer:
         planes, g = planes[sel], g[sel]
         refined = z is not None and self.config.refine_steps > 0
         if refined:
-            extra = self._seen_empty_inside(items, planes, g)
+            extra = []
+            for it, sc in zip(items, scores, strict=True):
+                pts = it.seen_empty[next(k for k, h in enumerate(sc) if h.chosen)]
+                if len(pts) > self.config.refine_scene_free:
+                    pts = pts[it.rng.choice(len(pts), self.config.refine_scene_free, replace=False)]
+                extra.append(pts)
             planes, g = self._refine(items, z[sel], extra)
         t_ref = time.perf_counter()
         shared["refine"] = (t_ref - t3) / n

@@ -91,6 +91,7 @@ def result_pb(r: CompletionResult) -> pb.CompleteResult:
             surface_error_m=h.surface_error_m,
             free_space_violation=h.free_space_violation,
             chosen=h.chosen,
+            seen_empty_fraction=h.seen_empty_fraction,
         )
         for h in r.hypotheses
     )
