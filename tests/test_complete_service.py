@@ -46,9 +46,9 @@ CHAMFER_BOUND_MM: dict[str, float] = {
     # can.pt of 14:36 (VAE +15 min, diffusion 8 min on posterior means), 10 refinement steps:
     # 4.77 mm at seed 0 (seeds 1-2: 4.85, 4.68 mm); the partial cloud: 11.1 mm
     "can": 7.0,
-    # box.pt of 15:11 (VAE +20 min, diffusion 10 min on posterior means), 10 refinement steps:
-    # 5.91 mm at seed 0 (seeds 1-2: 5.82, 5.81 mm); the partial cloud: 8.90 mm
-    "box": 8.0,
+    # box.pt of session 3 (VAE +25 min, diffusion +10 min), 10 refinement steps: 4.47 mm at
+    # seed 0 (seeds 1-2: 4.30, 4.48 mm; the session-2 checkpoint 5.91); the partial cloud: 8.90 mm
+    "box": 6.5,
     # hammer.pt of 14:45 (all stages, 35 min, then diffusion 12 min on posterior means), 10
     # refinement steps: 25.6 mm at seed 0 (seeds 1-2: 30.4, 28.7; without refinement 30.7-35.5)
     # on a view the partial cloud covers badly (25.3 mm); on executor scenes: 6.5 mm
