@@ -70,6 +70,7 @@ class ServiceSpec:
     autoscale: dict[str, Any] | None = None
     category: str | None = None
     public: bool = False
+    nice: int = 0  # local processes: CPU niceness (compose / Kubernetes weigh CPU by shares)
 
     @property
     def depends_on(self) -> list[str]:
@@ -120,6 +121,7 @@ _FIELDS = {
     "autoscale",
     "category",
     "public",
+    "nice",
 }
 
 
@@ -153,6 +155,7 @@ class Topology:
                 autoscale=raw.get("autoscale"),
                 category=raw.get("category"),
                 public=bool(raw.get("public", False)),
+                nice=int(raw.get("nice", 0)),
             )
         topology = cls(services, str(data.get("image", "scgrasp:latest")), path)
         topology.validate()
@@ -332,7 +335,12 @@ def launch(
                 child_env = {**os.environ, **spec.env, **(env or {})}
                 with open(run_dir / f"{name}.log", "wb") as out:
                     launched.processes[name] = subprocess.Popen(
-                        cmd, cwd=ROOT, env=child_env, stdout=out, stderr=subprocess.STDOUT
+                        cmd,
+                        cwd=ROOT,
+                        env=child_env,
+                        stdout=out,
+                        stderr=subprocess.STDOUT,
+                        preexec_fn=(lambda n=spec.nice: os.nice(n)) if spec.nice else None,
                     )
                 log.info("started %s (pid %d): %s", name, launched.processes[name].pid, cmd)
             _wait_serving(launched, wave, timeout_scale)

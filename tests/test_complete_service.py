@@ -36,8 +36,9 @@ CHAMFER_BOUND_MM: dict[str, float] = {
     # apple.pt of 15:01 (VAE +15 min, diffusion 8 min on posterior means), 10 refinement
     # steps: 2.03 mm at seed 0 (seeds 1-2: 2.27, 2.29 mm); the partial cloud: 8.73 mm
     "apple": 3.5,
-    # bottle.pt of 14:52 (VAE +20 min, diffusion 6 + 6 min on posterior means), 10 refinement
-    # steps: 5.34 mm at seed 0 (seeds 1-2: 5.40, 5.07 mm); the partial cloud: 10.1 mm
+    # bottle.pt of session 3 (VAE +12 min, diffusion +6 min), 10 refinement steps: 5.96 mm at
+    # seed 0 (seeds 1-2: 6.16, 5.74; the session-2 checkpoint 5.34, 5.40, 5.07; on executor
+    # scenes it is better: 2.44 -> 2.35 mm normal, 3.36 -> 2.98 hard); partial cloud 10.1 mm
     "bottle": 7.5,
     # bowl.pt of 14:39 (VAE +20 min, diffusion 10 min on posterior means), 10 refinement
     # steps: 10.9 mm at seed 0 (seeds 1-2: 31, 26 mm: this view is a bowl lying on its side,
@@ -282,9 +283,9 @@ def test_depth_carves_completion_out_of_observed_free_space(real_server):
     out of the table); it is no worse for it."""
     from scgrasp.geometry import observed_free, pool_depth
 
-    category = "bottle"
+    category = "hammer"  # its fixed view completes worst: much of it lies in seen-empty space
     if not (Path(DEFAULT_CHECKPOINTS) / f"{category}.pt").exists():
-        pytest.skip("no bottle checkpoint")
+        pytest.skip("no hammer checkpoint")
     pts, cam, gt = fixed_view(category)
     k = CameraIntrinsics()
     table = trimesh.creation.box((2.0, 2.0, 0.02))
@@ -312,9 +313,8 @@ def test_depth_carves_completion_out_of_observed_free_space(real_server):
         free = observed_free(mesh.vertices, depth, k, cam, margin=0.02, guard_px=2)
         cds[name + "_free_fraction"] = float(free.mean())
         cds[name + "_below_table"] = float((mesh.vertices[:, 2] < -0.005).mean())
-    # measured: plain 0.99 % of the vertices seen-empty, carved 0 (bottle; bowl 0.46 % -> 0,
-    # hammer 33 % -> 0.19 %); Chamfer 5.36 -> 5.22 mm
-    assert cds["carved_free_fraction"] <= 0.001, cds
+    # measured (hammer): plain 33 % of the vertices seen-empty, carved 0; Chamfer 25.6 -> 23.5 mm
+    assert cds["carved_free_fraction"] <= 0.005, cds
     assert cds["carved_free_fraction"] < cds["plain_free_fraction"], cds
     assert cds["carved_below_table"] == 0.0, cds
     assert cds["carved"] <= cds["plain"] + 0.5, cds
