@@ -278,8 +278,8 @@ def summarise(rows: list[dict], settings: dict) -> tuple[dict, str]:
     )
     md = f"""Pick through the orchestrator (segment -> complete -> grasp -> rank -> execute) on
 simulated scenes, {trials_per_category} trials per category and mode, same scenes for both
-modes. Success: the prompted object (or one the prompt describes as well) held 5 s after the lift. Paper (real robot): 80.0% with
-completion, 56.7% without.
+modes. Success: the prompted object (or one the prompt describes as well) held 5 s after the
+lift. Paper (real robot): 80.0% with completion, 56.7% without.
 
 {table}
 
