@@ -70,7 +70,6 @@ class ServiceSpec:
     autoscale: dict[str, Any] | None = None
     category: str | None = None
     public: bool = False
-    nice: int = 0  # local processes: CPU niceness (compose / Kubernetes weigh CPU by shares)
 
     @property
     def depends_on(self) -> list[str]:
@@ -121,7 +120,6 @@ _FIELDS = {
     "autoscale",
     "category",
     "public",
-    "nice",
 }
 
 
@@ -155,7 +153,6 @@ class Topology:
                 autoscale=raw.get("autoscale"),
                 category=raw.get("category"),
                 public=bool(raw.get("public", False)),
-                nice=int(raw.get("nice", 0)),
             )
         topology = cls(services, str(data.get("image", "scgrasp:latest")), path)
         topology.validate()
@@ -340,7 +337,6 @@ def launch(
                         env=child_env,
                         stdout=out,
                         stderr=subprocess.STDOUT,
-                        preexec_fn=(lambda n=spec.nice: os.nice(n)) if spec.nice else None,
                     )
                 log.info("started %s (pid %d): %s", name, launched.processes[name].pid, cmd)
             _wait_serving(launched, wave, timeout_scale)
