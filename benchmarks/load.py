@@ -390,9 +390,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--overload", type=int, default=192, help="overload clients (0: skip)")
     ap.add_argument(
         "--channels",
-        default="per-client",
+        default="shared",
         choices=["per-client", "shared"],
-        help="each client thread its own connection (as separate clients), or one for all",
+        help="sweep: the client threads share one connection (as a load generator does), or each "
+        "has its own; the overload phase always gives each client its own connection "
+        "(independent clients: a rejection does not queue behind other clients' 2.2 MB frames "
+        "on one connection: p50 13 ms vs 62 ms shared in an A/B here)",
     )
     ap.add_argument("--name", default="load")
     args = ap.parse_args(argv)
@@ -414,7 +417,7 @@ def main(argv: list[str] | None = None) -> int:
             start, batching, levels, args.seconds, args.warmup, args.timeout, request, per_client
         )
     burst = (
-        overload(start, args.overload, args.seconds, args.warmup, args.timeout, request, per_client)
+        overload(start, args.overload, args.seconds, args.warmup, args.timeout, request, True)
         if args.overload
         else None
     )
@@ -437,6 +440,7 @@ def main(argv: list[str] | None = None) -> int:
             "stack": args.stack,
             "overload_clients": args.overload,
             "channels": args.channels,
+            "overload_channels": "per-client",
         },
         "plan_ms_p50": c1["latency_ms"]["p50"] if c1 else float("nan"),
         "cpu_s_per_request": c1["cpu_s_per_request"] if c1 else float("nan"),
