@@ -188,8 +188,9 @@ class GraspGenerator:
         obj = prepare_object(req.cloud, req.mesh, sp, rng)
         lap("prepare")
         props = propose(obj, gripper, sp, rng)
-        # the cheap table check on every proposal before the cap (a flat object on the table,
-        # a hammer, keeps most of its few table-clear proposals)
+        if len(props.poses) > 4 * sp.max_candidates:
+            sel = np.sort(rng.permutation(len(props.poses))[: 4 * sp.max_candidates])
+            props = Proposals(props.poses[sel], props.widths[sel], props.paired[sel])
         guess_open = np.minimum(props.widths + sp.open_margin, gripper.max_width)
         keep = table_ok(props.poses, guess_open, gripper, req.table, cp)
         props = Proposals(props.poses[keep], props.widths[keep], props.paired[keep])
