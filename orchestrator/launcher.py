@@ -332,11 +332,7 @@ def launch(
                 child_env = {**os.environ, **spec.env, **(env or {})}
                 with open(run_dir / f"{name}.log", "wb") as out:
                     launched.processes[name] = subprocess.Popen(
-                        cmd,
-                        cwd=ROOT,
-                        env=child_env,
-                        stdout=out,
-                        stderr=subprocess.STDOUT,
+                        cmd, cwd=ROOT, env=child_env, stdout=out, stderr=subprocess.STDOUT
                     )
                 log.info("started %s (pid %d): %s", name, launched.processes[name].pid, cmd)
             _wait_serving(launched, wave, timeout_scale)
