@@ -291,7 +291,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkpoints", default=str(DEFAULT_CHECKPOINTS))
     ap.add_argument("--objects", default=None, help="a <category>/<name>.* mesh folder")
     ap.add_argument("--hypotheses", type=int, default=4)
-    ap.add_argument("--ddim-steps", type=int, default=10)
+    ap.add_argument("--ddim-steps", type=int, default=InferenceConfig().ddim_steps)
     d = InferenceConfig()
     ap.add_argument("--refine-steps", type=int, default=d.refine_steps, help="test-time refinement")
     ap.add_argument("--refine-space", default=d.refine_space, choices=["latent", "planes"])
@@ -312,7 +312,15 @@ def main(argv: list[str] | None = None) -> int:
         default=d.refine_scene_free,
         help="seen-empty inside points added to the refinement's probes (0: none)",
     )
+    ap.add_argument(
+        "--resolution", type=int, default=d.resolution, help="final grid points per axis"
+    )
     ap.add_argument("--rank-grid", type=int, default=d.rank_grid, help="seen-empty ranking grid")
+    ap.add_argument(
+        "--no-reuse-rank-grid",
+        action="store_true",
+        help="evaluate the final grid's first level again after the refinement",
+    )
     ap.add_argument(
         "--seen-empty-scale",
         type=float,
@@ -349,7 +357,9 @@ def main(argv: list[str] | None = None) -> int:
             carve_guard_px=a.carve_guard_px,
             carve_margin_m=a.carve_margin,
             refine_scene_free=a.refine_scene_free,
+            resolution=a.resolution,
             rank_grid=a.rank_grid,
+            reuse_rank_grid=not a.no_reuse_rank_grid,
             seen_empty_scale=a.seen_empty_scale,
         ),
     )
@@ -530,7 +540,9 @@ def main(argv: list[str] | None = None) -> int:
             "carve_guard_px": a.carve_guard_px,
             "carve_margin_m": a.carve_margin,
             "refine_scene_free": a.refine_scene_free,
+            "resolution": a.resolution,
             "rank_grid": a.rank_grid,
+            "reuse_rank_grid": not a.no_reuse_rank_grid,
             "seen_empty_scale": a.seen_empty_scale,
             "threads": a.threads,
             "checkpoints": a.checkpoints,

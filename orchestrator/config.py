@@ -55,6 +55,13 @@ class OrchestratorConfig(BaseModel):
     cone_deg: float = Field(40.0, gt=0, le=180)
     num_grasps: int = Field(64, ge=1, le=1000, description="grasps asked of the grasp service")
     scene_points: int = Field(4096, ge=0, description="scene points sent for collision checks")
+    gil_switch_interval_ms: float | None = Field(
+        None,
+        gt=0,
+        le=100,
+        description="the orchestrator process' thread switch interval (sys.setswitchinterval;"
+        " None = Python's 5 ms); set by the standalone server only, not when embedded",
+    )
     free_space_pool: int = Field(
         4,
         ge=0,

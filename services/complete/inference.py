@@ -69,7 +69,9 @@ class InferenceConfig:
 
     hypotheses: int = 4
     max_hypotheses: int = 16
-    ddim_steps: int = 10
+    # A/B (bench complete, 5 scenes per category and level): 8 steps against 10, normal
+    # clutter mean Chamfer 3.54 / 3.66 mm, easy 2.04 / 2.01, hard 6.24 / 6.19; ~9 ms less
+    ddim_steps: int = 8
     coarse_resolution: int = 33
     resolution: int = 65  # final marching-cubes grid (33 refined 2x near the surface)
     score_points: int = 1024
@@ -81,6 +83,9 @@ class InferenceConfig:
     # rank_grid^3 grid) that the camera saw empty, exp(-fraction / seen_empty_scale)
     seen_empty_scale: float = 0.1
     rank_grid: int = 17
+    # the chosen hypothesis' ranking grid is the first level of its final grid (not evaluated
+    # again after the refinement: the next level's band covers the refinement's small change)
+    reuse_rank_grid: bool = True
     surface_samples: int = 2048
     # test-time refinement of the chosen hypothesis (diffusion mode): Adam on the standardised
     # latent ("latent": every step decodes it through the VAE) or directly on the triplane and
@@ -331,6 +336,7 @@ def multilevel_sdf_grids(
     levels: list[int],
     bands: tuple[float, ...] = (1.75, 1.5),
     chunk: int = 16384,
+    first: torch.Tensor | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float, list[int]]:
     """SDF of K shapes on a ``levels[-1]``^3 grid over the cube, evaluated coarse to fine.
 
@@ -344,6 +350,8 @@ def multilevel_sdf_grids(
         planes, g: (K, 3, C, R, R) triplanes and (K, G) codes.
         levels: grid points per axis, e.g. [17, 33, 65].
         bands: band per refinement step in cells of the coarser level (last value repeats).
+        first: (K, n0, n0, n0) level-0 grids already evaluated (e.g. at ranking, before a small
+            test-time refinement: the next level's band, 1.75 coarse cells, covers the change).
     Returns:
         (grids (K, n, n, n) float32 SDF metres indexed [k, ix, iy, iz], origin (3,) metres of
         grid point [0, 0, 0] in the canonical frame, spacing metres, decoder queries per level).
@@ -356,10 +364,13 @@ def multilevel_sdf_grids(
         return batched_sdf(model, planes, g, q, chunk)
 
     n0 = levels[0]
-    lin = torch.linspace(-h, h, n0)
-    pts = torch.stack(torch.meshgrid(lin, lin, lin, indexing="ij"), -1).reshape(-1, 3) + c
-    grids = run(pts.expand(k, -1, -1)).view(k, n0, n0, n0)
-    counts = [k * n0**3]
+    if first is not None:
+        grids, counts = first, [0]
+    else:
+        lin = torch.linspace(-h, h, n0)
+        pts = torch.stack(torch.meshgrid(lin, lin, lin, indexing="ij"), -1).reshape(-1, 3) + c
+        grids = run(pts.expand(k, -1, -1)).view(k, n0, n0, n0)
+        counts = [k * n0**3]
     for li, n in enumerate(levels[1:]):
         prev_spacing = 2 * h / (grids.shape[-1] - 1)
         fine = F.interpolate(grids[:, None], size=(n,) * 3, mode="trilinear", align_corners=True)
@@ -397,6 +408,7 @@ class _Item:
     queries: np.ndarray | None = None  # (Q, 3) canonical: scoring points, then probes
     n_surface: int = 0  # how many of ``queries`` are observed points
     seen_empty: list[np.ndarray] = field(default_factory=list)  # per hypothesis (M, 3) canonical
+    rank_grids: list[torch.Tensor | None] = field(default_factory=list)  # per hypothesis (n,n,n)
 
 
 class Completer:
@@ -521,6 +533,7 @@ class Completer:
         rows, row = [], 0
         for it in items:
             it.seen_empty = [np.zeros((0, 3))] * it.hyps
+            it.rank_grids = [None] * it.hyps
             if it.obs.depth is not None and it.obs.intrinsics is not None:
                 rows.extend((row + k, k, it) for k in range(it.hyps))
             row += it.hyps
@@ -531,6 +544,7 @@ class Completer:
             self.model, planes[sel], g[sel], [cfg.rank_grid]
         )
         for (r, k, it), grid in zip(rows, grids, strict=True):
+            it.rank_grids[k] = torch.from_numpy(grid)
             pts = origin + spacing * np.argwhere(grid < 0)
             if len(pts) == 0:
                 continue
@@ -741,7 +755,8 @@ class Completer:
         t0 = time.perf_counter()
         items = [self._prepare(o) for o in observations]
         t1 = time.perf_counter()
-        planes, g, z = self._hypotheses(items)
+        with torch.inference_mode():
+            planes, g, z = self._hypotheses(items)
         t2 = time.perf_counter()
         scores = self._score(items, planes, g)
         t3 = time.perf_counter()
@@ -771,7 +786,16 @@ class Completer:
         t_ref = time.perf_counter()
         shared["refine"] = (t_ref - t3) / n
         levels = grid_levels(resolution or self.config.resolution)
-        grids, origin, spacing, counts = multilevel_sdf_grids(self.model, planes, g, levels)
+        # the chosen hypotheses' ranking grids (if all items have one) are the first level
+        first = [
+            it.rank_grids[c - s] if it.rank_grids else None
+            for it, c, s in zip(items, chosen, starts, strict=True)
+        ]
+        reuse = self.config.reuse_rank_grid and levels[0] == self.config.rank_grid
+        first = torch.stack(first) if reuse and all(f is not None for f in first) else None
+        grids, origin, spacing, counts = multilevel_sdf_grids(
+            self.model, planes, g, levels, first=first
+        )
         t4 = time.perf_counter()
         shared["grid"] = (t4 - t_ref) / n
         results = []

@@ -37,8 +37,12 @@ class CompleteConfig(BaseModel):
     categories: list[str] | None = Field(None, description="serve only these (default: all)")
     max_loaded: int = Field(4, ge=1, le=64, description="models kept in memory at once")
     hypotheses: int = Field(4, ge=1, le=16, description="default hypotheses per item")
-    ddim_steps: int = Field(10, ge=1, le=200, description="DDIM steps per sample")
-    resolution: int = Field(65, ge=17, le=257, description="default marching-cubes grid")
+    ddim_steps: int = Field(
+        InferenceConfig.ddim_steps, ge=1, le=200, description="DDIM steps per sample"
+    )
+    resolution: int = Field(
+        InferenceConfig.resolution, ge=17, le=257, description="default marching-cubes grid"
+    )
     refine_steps: int = Field(
         InferenceConfig.refine_steps, ge=0, le=200, description="test-time refinement steps"
     )
