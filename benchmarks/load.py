@@ -48,6 +48,7 @@ from scgrasp.api.v1 import executor_pb2 as epb
 from scgrasp.api.v1 import executor_pb2_grpc, orchestrator_pb2_grpc
 from scgrasp.api.v1 import orchestrator_pb2 as opb
 
+PLAN_METHOD = f"/{opb.DESCRIPTOR.services_by_name['OrchestratorService'].full_name}/PlanGrasps"
 PROMPT = "green apple"
 SCENE = dict(seed=5, layout="B", clutter=epb.CLUTTER_NORMAL)
 
@@ -62,12 +63,24 @@ def _client_worker(
     out,
     backoff_s: float = 0.0,
     per_client_channels: bool = True,
+    preserialized: bool = True,
 ) -> None:
     """Child process: `concurrency` threads send PlanGrasps for `seconds` after a warm-up; a
     thread whose request failed waits `backoff_s` before the next (overload). Each thread is
-    one client with its own connection (``per_client_channels``; else all share one)."""
-    req = opb.PlanRequest.FromString(request_bytes)
-    shared = orchestrator_pb2_grpc.OrchestratorServiceStub(make_channel(address))
+    one client with its own connection (``per_client_channels``; else all share one).
+    ``preserialized``: the request goes out as the bytes it was serialized to once (as load
+    generators such as ghz do), so the generator's own serialization of a 2.2 MB frame per call
+    is not in the measured latency; else each call serializes the message."""
+    req = request_bytes if preserialized else opb.PlanRequest.FromString(request_bytes)
+
+    def plan_stub(channel: grpc.Channel):
+        if not preserialized:
+            return orchestrator_pb2_grpc.OrchestratorServiceStub(channel).PlanGrasps
+        return channel.unary_unary(
+            PLAN_METHOD, request_serializer=None, response_deserializer=opb.PlanResponse.FromString
+        )
+
+    shared = plan_stub(make_channel(address))
     t_start = time.monotonic()
     t_measure = t_start + warmup_s
     t_end = t_measure + seconds
@@ -75,17 +88,16 @@ def _client_worker(
     lock = threading.Lock()
 
     def loop():
-        stub = shared
+        plan = shared
         if per_client_channels:
-            channel = make_channel(address, own_connection=True)
-            stub = orchestrator_pb2_grpc.OrchestratorServiceStub(channel)
+            plan = plan_stub(make_channel(address, own_connection=True))
         while True:
             t0 = time.monotonic()
             if t0 >= t_end:
                 return
             code, details = "OK", ""
             try:
-                stub.PlanGrasps(req, timeout=timeout_s)
+                plan(req, timeout=timeout_s)
             except grpc.RpcError as e:
                 code, details = e.code().name, e.details() or ""
             t1 = time.monotonic()
@@ -220,6 +232,7 @@ def run_level(
     timeout_s,
     backoff_s=0.0,
     per_client_channels=True,
+    preserialized=True,
 ) -> dict:
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
@@ -233,6 +246,7 @@ def run_level(
         q,
         backoff_s,
         per_client_channels,
+        preserialized,
     )
     p = ctx.Process(target=_client_worker, args=args)
     p.start()

@@ -50,6 +50,7 @@ def run_trial(
     clutter: str,
     completion: bool,
     timeout_s: float,
+    fallback: bool = True,
 ) -> dict:
     row = {
         "category": category,
@@ -91,6 +92,7 @@ def run_trial(
                 prompt=prompt,
                 category=category,
                 options=opb.PlanOptions(completion=mode, seed=seed),
+                no_fallback=not fallback,
             ),
             timeout=timeout_s,
         )
@@ -103,7 +105,8 @@ def run_trial(
             "wall_s": time.perf_counter() - t0,
         }
     tried = [a for a in r.attempts if a.outcome != epb.OUTCOME_SKIPPED]
-    final = tried[-1] if tried else None
+    tried_fallback = [a for a in r.fallback_attempts if a.outcome != epb.OUTCOME_SKIPPED]
+    final = (tried + tried_fallback)[-1] if tried or tried_fallback else None
     held = final.held_object_id if final else ""
     # objects the prompt describes as well as the target (same colour and label): holding one
     # of them is what was asked
@@ -121,6 +124,9 @@ def run_trial(
         "detail": final.detail if final else "",
         "held": held,
         "attempts": len(tried),
+        # completion on, nothing on the completed shape planned: grasps on the observed points
+        "fallback_grasps": len(r.fallback_grasps),
+        "fallback_attempts": len(tried_fallback),
         "wall_s": time.perf_counter() - t0,
         "plan_s": r.plan.timings.seconds.get("total", float("nan")),
         "segmented_category": r.plan.category,
@@ -137,6 +143,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=BASE_SEED)
     ap.add_argument("--timeout", type=float, default=300.0)
     ap.add_argument("--name", default="pick")
+    ap.add_argument(
+        "--no-fallback",
+        action="store_true",
+        help="with completion, no grasps on the observed points when none on the completed "
+        "shape plans (the paper's protocol)",
+    )
     ap.add_argument(
         "--merge",
         nargs="+",
@@ -168,7 +180,17 @@ def main(argv: list[str] | None = None) -> int:
                 seed = args.seed + 1000 * CATEGORIES.index(cat) + k
                 layout, clutter = settings_for(cat, k)
                 for completion in (True, False):
-                    row = run_trial(ex, orch, cat, seed, layout, clutter, completion, args.timeout)
+                    row = run_trial(
+                        ex,
+                        orch,
+                        cat,
+                        seed,
+                        layout,
+                        clutter,
+                        completion,
+                        args.timeout,
+                        not args.no_fallback,
+                    )
                     rows.append(row)
                     print(
                         f"[{len(rows)}/{total}] {cat} {layout}/{clutter} seed {seed} "
@@ -189,6 +211,10 @@ def main(argv: list[str] | None = None) -> int:
         "unbuildable_scenes": f"redrawn up to {REDRAWS} times (seed + {REDRAW_STRIDE} j)",
         "stack": "embedded" if stack else address,
         "categories": categories,
+        "fallback": "off (--no-fallback)"
+        if args.no_fallback
+        else "with completion, when no grasp on the completed shape plans: the ranked grasps "
+        "on the observed points (the robot has not moved anything yet)",
     }
     data, md = summarise(rows, settings)
     path = write_results(args.name, data, md)
@@ -270,8 +296,13 @@ def summarise(rows: list[dict], settings: dict) -> tuple[dict, str]:
             )
             for m in ("on", "off")
         },
+        "fallback_used": {
+            "trials": sum(1 for r in rows if r.get("fallback_grasps")),
+            "successes": sum(1 for r in rows if r.get("fallback_attempts") and r["success"]),
+        },
         "trials": rows,
     }
+    fb = data["fallback_used"]
     table = md_table(
         [{"category": c, **per_cat[c]} for c in categories] + [{"category": "**mean**", **success}],
         ["category", "completion", "no_completion"],
@@ -286,6 +317,9 @@ lift. Paper (real robot): 80.0% with completion, 56.7% without.
 By setting: {by_setting}
 
 Outcomes: {data["outcomes"]}
+
+Fallback ({settings.get("fallback", "on")}): grasps on the observed points tried in
+{fb["trials"]} trials with completion, {fb["successes"]} of them succeeded.
 
 Command: `python -m benchmarks pick --trials-per-category {trials_per_category}`
 """

@@ -55,12 +55,10 @@ class OrchestratorConfig(BaseModel):
     cone_deg: float = Field(40.0, gt=0, le=180)
     num_grasps: int = Field(64, ge=1, le=1000, description="grasps asked of the grasp service")
     scene_points: int = Field(4096, ge=0, description="scene points sent for collision checks")
-    gil_switch_interval_ms: float | None = Field(
-        None,
-        gt=0,
-        le=100,
-        description="the orchestrator process' thread switch interval (sys.setswitchinterval;"
-        " None = Python's 5 ms); set by the standalone server only, not when embedded",
+    pick_fallback: bool = Field(
+        True,
+        description="Pick with completion: when no grasp on the completed shape plans (or there "
+        "is none), try grasps on the observed points (PickRequest.no_fallback turns it off)",
     )
     free_space_pool: int = Field(
         4,

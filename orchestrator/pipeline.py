@@ -266,6 +266,33 @@ class Pipeline:
             timings["complete"] = time.monotonic() - t
             resp.completed.CopyFrom(done.mesh)
             surface = done.surface
+        grasps, inside = self._ranked_grasps(
+            frame, mask, surface, table, opts, k, cone, deadline, is_cancelled, timings
+        )
+        resp.grasps.extend(grasps)
+        resp.in_cone.extend(inside)
+        timings["total"] = time.monotonic() - t0
+        resp.timings.seconds.update(timings)
+        self.metrics.pipeline.labels("PlanGrasps", "on" if completion else "off").observe(
+            timings["total"]
+        )
+        return resp
+
+    def _ranked_grasps(
+        self,
+        frame: RGBDFrame,
+        mask: np.ndarray,
+        surface: types_pb2.PointCloud,
+        table: types_pb2.Plane,
+        opts: orchestrator_pb2.PlanOptions,
+        k: int,
+        cone: float,
+        deadline: float,
+        is_cancelled: Callable[[], bool] | None,
+        timings: dict[str, float],
+    ) -> tuple[list[types_pb2.Grasp], list[bool]]:
+        """Grasps on ``surface`` (the scene outside ``mask`` as obstacles), ranked: the top
+        ``k``, those in the ``cone`` around vertical first; and which are in the cone."""
         t = time.monotonic()
         gitem = grasp_pb2.GenerateItem(
             object=surface,
@@ -285,17 +312,25 @@ class Pipeline:
         ]
         ranked = rank_grasps(grasps, k, cone)
         inside = in_cone(np.array([g.approach for g in ranked]).reshape(-1, 3), cone)
-        resp.grasps.extend(convert.to_grasp(g) for g in ranked)
-        resp.in_cone.extend(bool(x) for x in inside)
         timings["rank"] = time.monotonic() - t
-        timings["total"] = time.monotonic() - t0
-        resp.timings.seconds.update(timings)
-        self.metrics.pipeline.labels("PlanGrasps", "on" if completion else "off").observe(
-            timings["total"]
-        )
-        return resp
+        return [convert.to_grasp(g) for g in ranked], [bool(x) for x in inside]
 
     # ---------------------------------------------------------------- pick
+
+    def _execute(
+        self,
+        stub: executor_pb2_grpc.ExecutorServiceStub,
+        grasps,
+        request: orchestrator_pb2.PickRequest,
+        deadline: float,
+    ) -> executor_pb2.ExecuteResponse:
+        try:
+            return stub.Execute(
+                executor_pb2.ExecuteRequest(candidates=grasps, keep_object=request.keep_object),
+                timeout=max(deadline - time.monotonic(), 0.01),
+            )
+        except grpc.RpcError as e:
+            raise _downstream("executor", self.config.executor, e) from e
 
     def pick(
         self,
@@ -303,7 +338,8 @@ class Pipeline:
         deadline: float,
         is_cancelled: Callable[[], bool] | None = None,
     ) -> orchestrator_pb2.PickResponse:
-        """Capture from the executor, plan, execute the ranked grasps until one plans."""
+        """Capture from the executor, plan, execute the ranked grasps until one plans (with
+        completion, if none does: the ranked grasps on the observed points, ``pick_fallback``)."""
         t0 = time.monotonic()
         stub = self.executor()
         address = self.config.executor
@@ -325,25 +361,41 @@ class Pipeline:
             is_cancelled,
         )
         out = orchestrator_pb2.PickResponse(plan=plan)
-        if not plan.grasps:
-            out.timings.seconds.update({"capture": t_capture, "total": time.monotonic() - t0})
-            return out
         t = time.monotonic()
-        try:
-            ex = stub.Execute(
-                executor_pb2.ExecuteRequest(
-                    candidates=plan.grasps, keep_object=request.keep_object
-                ),
-                timeout=max(deadline - time.monotonic(), 0.01),
+        ex = self._execute(stub, plan.grasps, request, deadline) if plan.grasps else None
+        if ex is not None:
+            out.attempts.extend(ex.attempts)
+            out.success = ex.success
+        completion = request.options.completion != orchestrator_pb2.COMPLETION_OFF
+        if (
+            completion
+            and not request.no_fallback
+            and self.config.pick_fallback
+            and (ex is None or ex.executed_index < 0)
+        ):
+            # nothing on the completed shape planned, the scene is as captured: grasps on the
+            # observed points, as with completion off
+            opts = request.options
+            grasps, _ = self._ranked_grasps(
+                convert.from_frame(cap.frame, "frame"),
+                convert.decode_mask(plan.mask, "plan.mask"),
+                plan.partial,
+                convert.to_plane(self.table),
+                opts,
+                opts.top_k or self.config.top_k,
+                opts.cone_deg or self.config.cone_deg,
+                deadline,
+                is_cancelled,
+                {},
             )
-        except grpc.RpcError as e:
-            raise _downstream("executor", address, e) from e
-        out.attempts.extend(ex.attempts)
-        out.success = ex.success
+            out.fallback_grasps.extend(grasps)
+            if grasps:
+                fb = self._execute(stub, grasps, request, deadline)
+                out.fallback_attempts.extend(fb.attempts)
+                out.success = fb.success
         out.timings.seconds.update(
             {"capture": t_capture, "execute": time.monotonic() - t, "total": time.monotonic() - t0}
         )
-        completion = request.options.completion != orchestrator_pb2.COMPLETION_OFF
         self.metrics.pipeline.labels("Pick", "on" if completion else "off").observe(
             time.monotonic() - t0
         )

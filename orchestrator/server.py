@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import sys
 from pathlib import Path
 
 import yaml
@@ -45,9 +44,6 @@ def parse_config(argv: list[str] | None = None) -> OrchestratorConfig:
     parser.add_argument("--grasp", help="grasp service address")
     parser.add_argument("--complete", help="category=address,...; '*=address' for the rest")
     parser.add_argument("--no-batching", action="store_true", help="every request alone")
-    parser.add_argument(
-        "--gil-switch-interval-ms", type=float, help="Python thread switch interval (default 5)"
-    )
     args = parser.parse_args(argv)
     data = yaml.safe_load(Path(args.config).read_text()) if args.config else {}
     section = {**SERVER_DEFAULTS, **(data.get("server") or {})}
@@ -59,17 +55,12 @@ def parse_config(argv: list[str] | None = None) -> OrchestratorConfig:
         data["complete"] = dict(kv.split("=", 1) for kv in args.complete.split(","))
     if args.no_batching:
         data["batching_enabled"] = False
-    if args.gil_switch_interval_ms is not None:
-        data["gil_switch_interval_ms"] = args.gil_switch_interval_ms
     return OrchestratorConfig.model_validate(data)
 
 
 def main(argv: list[str] | None = None) -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    config = parse_config(argv)
-    if config.gil_switch_interval_ms is not None:
-        sys.setswitchinterval(config.gil_switch_interval_ms / 1e3)
-    handle, pipeline = start(config)
+    handle, pipeline = start(parse_config(argv))
     try:
         run_until_signal(handle)
     finally:

@@ -26,25 +26,25 @@ from scgrasp.api.v1 import executor_pb2 as scgrasp_dot_api_dot_v1_dot_executor__
 from scgrasp.api.v1 import types_pb2 as scgrasp_dot_api_dot_v1_dot_types__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n!scgrasp/api/v1/orchestrator.proto\x12\x0escgrasp.api.v1\x1a\x1dscgrasp/api/v1/executor.proto\x1a\x1ascgrasp/api/v1/types.proto\"\x99\x01\n\x0bPlanOptions\x12\x32\n\ncompletion\x18\x01 \x01(\x0e\x32\x1e.scgrasp.api.v1.CompletionMode\x12\r\n\x05top_k\x18\x02 \x01(\x05\x12\x10\n\x08\x63one_deg\x18\x03 \x01(\x01\x12\x0f\n\x07gripper\x18\x04 \x01(\t\x12\x16\n\x0enum_hypotheses\x18\x05 \x01(\x05\x12\x0c\n\x04seed\x18\x06 \x01(\x04\"\x87\x01\n\x0bPlanRequest\x12(\n\x05\x66rame\x18\x01 \x01(\x0b\x32\x19.scgrasp.api.v1.RGBDFrame\x12\x0e\n\x06prompt\x18\x02 \x01(\t\x12\x10\n\x08\x63\x61tegory\x18\x03 \x01(\t\x12,\n\x07options\x18\x04 \x01(\x0b\x32\x1b.scgrasp.api.v1.PlanOptions\"\x99\x02\n\x0cPlanResponse\x12\"\n\x04mask\x18\x01 \x01(\x0b\x32\x14.scgrasp.api.v1.Mask\x12\x10\n\x08\x63\x61tegory\x18\x02 \x01(\t\x12\x1b\n\x13\x63\x61tegory_confidence\x18\x03 \x01(\x02\x12+\n\x07partial\x18\x04 \x01(\x0b\x32\x1a.scgrasp.api.v1.PointCloud\x12\'\n\tcompleted\x18\x05 \x01(\x0b\x32\x14.scgrasp.api.v1.Mesh\x12%\n\x06grasps\x18\x06 \x03(\x0b\x32\x15.scgrasp.api.v1.Grasp\x12\x0f\n\x07in_cone\x18\x07 \x03(\x08\x12(\n\x07timings\x18\x08 \x01(\x0b\x32\x17.scgrasp.api.v1.Timings\"r\n\x0bPickRequest\x12\x0e\n\x06prompt\x18\x01 \x01(\t\x12\x10\n\x08\x63\x61tegory\x18\x02 \x01(\t\x12,\n\x07options\x18\x03 \x01(\x0b\x32\x1b.scgrasp.api.v1.PlanOptions\x12\x13\n\x0bkeep_object\x18\x04 \x01(\x08\"\xa0\x01\n\x0cPickResponse\x12*\n\x04plan\x18\x01 \x01(\x0b\x32\x1c.scgrasp.api.v1.PlanResponse\x12)\n\x08\x61ttempts\x18\x02 \x03(\x0b\x32\x17.scgrasp.api.v1.Attempt\x12\x0f\n\x07success\x18\x03 \x01(\x08\x12(\n\x07timings\x18\x04 \x01(\x0b\x32\x17.scgrasp.api.v1.Timings*O\n\x0e\x43ompletionMode\x12\x16\n\x12\x43OMPLETION_DEFAULT\x10\x00\x12\x11\n\rCOMPLETION_ON\x10\x01\x12\x12\n\x0e\x43OMPLETION_OFF\x10\x02\x32\xa1\x01\n\x13OrchestratorService\x12G\n\nPlanGrasps\x12\x1b.scgrasp.api.v1.PlanRequest\x1a\x1c.scgrasp.api.v1.PlanResponse\x12\x41\n\x04Pick\x12\x1b.scgrasp.api.v1.PickRequest\x1a\x1c.scgrasp.api.v1.PickResponseb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n!scgrasp/api/v1/orchestrator.proto\x12\x0escgrasp.api.v1\x1a\x1dscgrasp/api/v1/executor.proto\x1a\x1ascgrasp/api/v1/types.proto\"\x99\x01\n\x0bPlanOptions\x12\x32\n\ncompletion\x18\x01 \x01(\x0e\x32\x1e.scgrasp.api.v1.CompletionMode\x12\r\n\x05top_k\x18\x02 \x01(\x05\x12\x10\n\x08\x63one_deg\x18\x03 \x01(\x01\x12\x0f\n\x07gripper\x18\x04 \x01(\t\x12\x16\n\x0enum_hypotheses\x18\x05 \x01(\x05\x12\x0c\n\x04seed\x18\x06 \x01(\x04\"\x87\x01\n\x0bPlanRequest\x12(\n\x05\x66rame\x18\x01 \x01(\x0b\x32\x19.scgrasp.api.v1.RGBDFrame\x12\x0e\n\x06prompt\x18\x02 \x01(\t\x12\x10\n\x08\x63\x61tegory\x18\x03 \x01(\t\x12,\n\x07options\x18\x04 \x01(\x0b\x32\x1b.scgrasp.api.v1.PlanOptions\"\x99\x02\n\x0cPlanResponse\x12\"\n\x04mask\x18\x01 \x01(\x0b\x32\x14.scgrasp.api.v1.Mask\x12\x10\n\x08\x63\x61tegory\x18\x02 \x01(\t\x12\x1b\n\x13\x63\x61tegory_confidence\x18\x03 \x01(\x02\x12+\n\x07partial\x18\x04 \x01(\x0b\x32\x1a.scgrasp.api.v1.PointCloud\x12\'\n\tcompleted\x18\x05 \x01(\x0b\x32\x14.scgrasp.api.v1.Mesh\x12%\n\x06grasps\x18\x06 \x03(\x0b\x32\x15.scgrasp.api.v1.Grasp\x12\x0f\n\x07in_cone\x18\x07 \x03(\x08\x12(\n\x07timings\x18\x08 \x01(\x0b\x32\x17.scgrasp.api.v1.Timings\"\x87\x01\n\x0bPickRequest\x12\x0e\n\x06prompt\x18\x01 \x01(\t\x12\x10\n\x08\x63\x61tegory\x18\x02 \x01(\t\x12,\n\x07options\x18\x03 \x01(\x0b\x32\x1b.scgrasp.api.v1.PlanOptions\x12\x13\n\x0bkeep_object\x18\x04 \x01(\x08\x12\x13\n\x0bno_fallback\x18\x05 \x01(\x08\"\x84\x02\n\x0cPickResponse\x12*\n\x04plan\x18\x01 \x01(\x0b\x32\x1c.scgrasp.api.v1.PlanResponse\x12)\n\x08\x61ttempts\x18\x02 \x03(\x0b\x32\x17.scgrasp.api.v1.Attempt\x12\x0f\n\x07success\x18\x03 \x01(\x08\x12(\n\x07timings\x18\x04 \x01(\x0b\x32\x17.scgrasp.api.v1.Timings\x12.\n\x0f\x66\x61llback_grasps\x18\x05 \x03(\x0b\x32\x15.scgrasp.api.v1.Grasp\x12\x32\n\x11\x66\x61llback_attempts\x18\x06 \x03(\x0b\x32\x17.scgrasp.api.v1.Attempt*O\n\x0e\x43ompletionMode\x12\x16\n\x12\x43OMPLETION_DEFAULT\x10\x00\x12\x11\n\rCOMPLETION_ON\x10\x01\x12\x12\n\x0e\x43OMPLETION_OFF\x10\x02\x32\xa1\x01\n\x13OrchestratorService\x12G\n\nPlanGrasps\x12\x1b.scgrasp.api.v1.PlanRequest\x1a\x1c.scgrasp.api.v1.PlanResponse\x12\x41\n\x04Pick\x12\x1b.scgrasp.api.v1.PickRequest\x1a\x1c.scgrasp.api.v1.PickResponseb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
 _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'scgrasp.api.v1.orchestrator_pb2', _globals)
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
-  _globals['_COMPLETIONMODE']._serialized_start=969
-  _globals['_COMPLETIONMODE']._serialized_end=1048
+  _globals['_COMPLETIONMODE']._serialized_start=1091
+  _globals['_COMPLETIONMODE']._serialized_end=1170
   _globals['_PLANOPTIONS']._serialized_start=113
   _globals['_PLANOPTIONS']._serialized_end=266
   _globals['_PLANREQUEST']._serialized_start=269
   _globals['_PLANREQUEST']._serialized_end=404
   _globals['_PLANRESPONSE']._serialized_start=407
   _globals['_PLANRESPONSE']._serialized_end=688
-  _globals['_PICKREQUEST']._serialized_start=690
-  _globals['_PICKREQUEST']._serialized_end=804
-  _globals['_PICKRESPONSE']._serialized_start=807
-  _globals['_PICKRESPONSE']._serialized_end=967
-  _globals['_ORCHESTRATORSERVICE']._serialized_start=1051
-  _globals['_ORCHESTRATORSERVICE']._serialized_end=1212
+  _globals['_PICKREQUEST']._serialized_start=691
+  _globals['_PICKREQUEST']._serialized_end=826
+  _globals['_PICKRESPONSE']._serialized_start=829
+  _globals['_PICKRESPONSE']._serialized_end=1089
+  _globals['_ORCHESTRATORSERVICE']._serialized_start=1173
+  _globals['_ORCHESTRATORSERVICE']._serialized_end=1334
 # @@protoc_insertion_point(module_scope)

@@ -67,25 +67,31 @@ class PlanResponse(_message.Message):
     def __init__(self, mask: _Optional[_Union[_types_pb2.Mask, _Mapping]] = ..., category: _Optional[str] = ..., category_confidence: _Optional[float] = ..., partial: _Optional[_Union[_types_pb2.PointCloud, _Mapping]] = ..., completed: _Optional[_Union[_types_pb2.Mesh, _Mapping]] = ..., grasps: _Optional[_Iterable[_Union[_types_pb2.Grasp, _Mapping]]] = ..., in_cone: _Optional[_Iterable[bool]] = ..., timings: _Optional[_Union[_types_pb2.Timings, _Mapping]] = ...) -> None: ...
 
 class PickRequest(_message.Message):
-    __slots__ = ("prompt", "category", "options", "keep_object")
+    __slots__ = ("prompt", "category", "options", "keep_object", "no_fallback")
     PROMPT_FIELD_NUMBER: _ClassVar[int]
     CATEGORY_FIELD_NUMBER: _ClassVar[int]
     OPTIONS_FIELD_NUMBER: _ClassVar[int]
     KEEP_OBJECT_FIELD_NUMBER: _ClassVar[int]
+    NO_FALLBACK_FIELD_NUMBER: _ClassVar[int]
     prompt: str
     category: str
     options: PlanOptions
     keep_object: bool
-    def __init__(self, prompt: _Optional[str] = ..., category: _Optional[str] = ..., options: _Optional[_Union[PlanOptions, _Mapping]] = ..., keep_object: _Optional[bool] = ...) -> None: ...
+    no_fallback: bool
+    def __init__(self, prompt: _Optional[str] = ..., category: _Optional[str] = ..., options: _Optional[_Union[PlanOptions, _Mapping]] = ..., keep_object: _Optional[bool] = ..., no_fallback: _Optional[bool] = ...) -> None: ...
 
 class PickResponse(_message.Message):
-    __slots__ = ("plan", "attempts", "success", "timings")
+    __slots__ = ("plan", "attempts", "success", "timings", "fallback_grasps", "fallback_attempts")
     PLAN_FIELD_NUMBER: _ClassVar[int]
     ATTEMPTS_FIELD_NUMBER: _ClassVar[int]
     SUCCESS_FIELD_NUMBER: _ClassVar[int]
     TIMINGS_FIELD_NUMBER: _ClassVar[int]
+    FALLBACK_GRASPS_FIELD_NUMBER: _ClassVar[int]
+    FALLBACK_ATTEMPTS_FIELD_NUMBER: _ClassVar[int]
     plan: PlanResponse
     attempts: _containers.RepeatedCompositeFieldContainer[_executor_pb2.Attempt]
     success: bool
     timings: _types_pb2.Timings
-    def __init__(self, plan: _Optional[_Union[PlanResponse, _Mapping]] = ..., attempts: _Optional[_Iterable[_Union[_executor_pb2.Attempt, _Mapping]]] = ..., success: _Optional[bool] = ..., timings: _Optional[_Union[_types_pb2.Timings, _Mapping]] = ...) -> None: ...
+    fallback_grasps: _containers.RepeatedCompositeFieldContainer[_types_pb2.Grasp]
+    fallback_attempts: _containers.RepeatedCompositeFieldContainer[_executor_pb2.Attempt]
+    def __init__(self, plan: _Optional[_Union[PlanResponse, _Mapping]] = ..., attempts: _Optional[_Iterable[_Union[_executor_pb2.Attempt, _Mapping]]] = ..., success: _Optional[bool] = ..., timings: _Optional[_Union[_types_pb2.Timings, _Mapping]] = ..., fallback_grasps: _Optional[_Iterable[_Union[_types_pb2.Grasp, _Mapping]]] = ..., fallback_attempts: _Optional[_Iterable[_Union[_executor_pb2.Attempt, _Mapping]]] = ...) -> None: ...
