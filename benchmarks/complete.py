@@ -30,6 +30,8 @@ through its silhouette depth, the 95th percentile of canonical x, then the conve
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import logging
 import os
 import time
@@ -327,6 +329,12 @@ def main(argv: list[str] | None = None) -> int:
         default=d.seen_empty_scale,
         help="rank hypotheses by their seen-empty volume too (0: not)",
     )
+    ap.add_argument(
+        "--latency-baseline",
+        metavar="JSON",
+        help="InferenceConfig overrides, e.g. '{\"ddim_steps\": 10}': every request is also "
+        "completed with them (same model, alternating order) for a paired latency ratio",
+    )
     ap.add_argument("--template-shapes", type=int, default=50)
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     ap.add_argument("--no-batch", action="store_true", help="skip the batch-size measurement")
@@ -387,6 +395,16 @@ def main(argv: list[str] | None = None) -> int:
         }
         for c, comp in completers.items()
     }
+    paired = {}
+    if a.latency_baseline:
+        from services.complete.inference import Completer
+
+        overrides = json.loads(a.latency_baseline)
+        paired = {
+            c: Completer(comp.model, comp.metadata, dataclasses.replace(comp.config, **overrides))
+            for c, comp in completers.items()
+        }
+    latency_base: list[float] = []
     ex = Executor(ExecutorConfig(objects_dir=a.objects, split="test"))
     ex.warm_up()
     t_start = time.perf_counter()
@@ -457,9 +475,17 @@ def main(argv: list[str] | None = None) -> int:
                         intrinsics=cap.frame.camera.intrinsics,
                     )
                     batch_obs.setdefault(cat, []).append(o)
+                    if paired and len(latency) % 2 == 1:  # the baseline first every other time
+                        t0 = time.perf_counter()
+                        paired[cat].complete([o])
+                        latency_base.append(time.perf_counter() - t0)
                     t0 = time.perf_counter()
                     res = completer.complete([o])[0]
                     latency.append(time.perf_counter() - t0)
+                    if paired and len(latency) % 2 == 1:
+                        t0 = time.perf_counter()
+                        paired[cat].complete([o])
+                        latency_base.append(time.perf_counter() - t0)
                     row["latency_ms"] = latency[-1] * 1e3
                     row["mode"] = completer.mode
                     row["success"] = valid_mesh(res.vertices, res.faces)
@@ -572,6 +598,16 @@ def main(argv: list[str] | None = None) -> int:
         "latency_ms_p50": lat["p50"],
         "latency_ms_p99": lat["p99"],
         "latency_note": "in-process Completer.complete of one item with its hypotheses",
+        "latency_baseline": {
+            "overrides": json.loads(a.latency_baseline),
+            "latency_ms_p50": percentiles([x * 1e3 for x in latency_base], (50,))["p50"],
+            "latency_ms_p50_these_settings": lat["p50"],
+            "median_paired_ratio": float(np.median(np.array(latency) / np.array(latency_base))),
+            "note": "each request also completed with the overrides (same model, same "
+            "observation, alternating which runs first): ratio = these settings / overrides",
+        }
+        if paired
+        else None,
         "batch_cost": batch,
         "batch16_over_batch1_per_object_cost": ratio,
         "loadavg_end": os.getloadavg(),
@@ -632,6 +668,14 @@ def main(argv: list[str] | None = None) -> int:
         f"Per-object cost by batch size: {batch.get('seconds_per_object')} s "
         f"(ratio 16/1: {ratio}). Load average at the end: {data['loadavg_end']}.",
     ]
+    if paired:
+        lb = data["latency_baseline"]
+        md += [
+            "",
+            f"Paired latency against {lb['overrides']} (same requests, alternating order): "
+            f"p50 {lb['latency_ms_p50_these_settings']:.0f} ms against "
+            f"{lb['latency_ms_p50']:.0f} ms, median paired ratio {lb['median_paired_ratio']:.3f}.",
+        ]
     out = Path(a.out)
     write_results("complete", data, "\n".join(md), out)
     _png(out / "complete.png", examples, levels, cats)

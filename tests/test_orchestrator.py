@@ -93,6 +93,36 @@ def test_pick_end_to_end(stack):
     assert next(o for o in scene.objects if o.id == held).category == "apple"
 
 
+def test_pick_falls_back_to_the_observed_points_only_when_nothing_moved(stack):
+    """A scene where (bench pick, at this commit's checkpoints) no grasp on the completed bowl
+    planned: the grasps on the observed points are tried next. Whatever the checkpoints give,
+    the fallback runs exactly when no grasp of the plan was executed, and never when the
+    request turns it off."""
+    _, ex, orch, _ = stack
+    reset = epb.ResetRequest(
+        seed=1302009, layout="random", clutter=epb.CLUTTER_NORMAL, target_category="bowl"
+    )
+    tried = (epb.OUTCOME_COLLISION, epb.OUTCOME_GRASP_FAILED, epb.OUTCOME_SUCCESS)
+    for no_fallback in (False, True):
+        ex.Reset(reset, timeout=120)
+        r = orch.Pick(
+            opb.PickRequest(
+                prompt="white bowl", options=opb.PlanOptions(seed=1302009), no_fallback=no_fallback
+            ),
+            timeout=300,
+        )
+        executed = any(a.outcome in tried for a in r.attempts)
+        if no_fallback or executed:
+            assert not r.fallback_grasps and not r.fallback_attempts
+        else:
+            assert r.fallback_grasps, "the observed bowl gave no grasp to fall back on"
+            assert len(r.fallback_attempts) == len(r.fallback_grasps)
+            assert r.success == any(a.outcome == epb.OUTCOME_SUCCESS for a in r.fallback_attempts)
+        if not no_fallback:
+            fell_back = not executed
+    assert fell_back, "the scene no longer needs the fallback: pick another for this test"
+
+
 def test_bad_input_and_deadlines(stack):
     _, _, orch, frame = stack
     with pytest.raises(grpc.RpcError) as e:
