@@ -100,7 +100,11 @@ def test_pick_falls_back_to_the_observed_points_only_when_nothing_moved(stack):
     request turns it off."""
     _, ex, orch, _ = stack
     reset = epb.ResetRequest(
-        seed=1302009, layout="random", clutter=epb.CLUTTER_NORMAL, target_category="bowl"
+        seed=1302009,
+        layout="random",
+        clutter=epb.CLUTTER_NORMAL,
+        target_category="bowl",
+        depth_noise=True,
     )
     tried = (epb.OUTCOME_COLLISION, epb.OUTCOME_GRASP_FAILED, epb.OUTCOME_SUCCESS)
     for no_fallback in (False, True):
