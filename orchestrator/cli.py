@@ -105,10 +105,17 @@ def pick(args: argparse.Namespace) -> int:
             f"{'off' if args.no_completion else 'on'}",
             f"plan {plan.timings.get('total', 0):.2f} s ({stages})",
         ]
-        for a in result.attempts:
+        tried = [("grasp", a) for a in result.attempts]
+        if result.fallback_grasps:
+            print(
+                "no grasp on the completed shape planned: "
+                f"{len(result.fallback_grasps)} grasps on the observed points next"
+            )
+        tried += [("observed-points grasp", a) for a in result.fallback_attempts]
+        for kind, a in tried:
             if a.outcome == "skipped":
                 continue
-            line = f"grasp {a.index + 1}: {a.outcome} ({a.detail})"
+            line = f"{kind} {a.index + 1}: {a.outcome} ({a.detail})"
             if a.held_object_id:
                 held = (
                     next(

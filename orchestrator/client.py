@@ -50,6 +50,9 @@ class PickResult:
     success: bool
     attempts: list[Attempt] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
+    # completion on and no grasp of the plan planned: grasps on the observed points, tried next
+    fallback_grasps: list[Grasp] = field(default_factory=list)
+    fallback_attempts: list[Attempt] = field(default_factory=list)
 
 
 def plan_from_pb(r: pb.PlanResponse) -> Plan:
@@ -124,14 +127,20 @@ class Client:
             options=_options(completion, top_k, gripper, seed),
         )
         r = self._stub.Pick(req, timeout=timeout_s)
+
+        def attempts(xs) -> list[Attempt]:
+            return [Attempt(a.index, OUTCOMES[a.outcome], a.detail, a.held_object_id) for a in xs]
+
         return PickResult(
             plan=plan_from_pb(r.plan),
             success=r.success,
-            attempts=[
-                Attempt(a.index, OUTCOMES[a.outcome], a.detail, a.held_object_id)
-                for a in r.attempts
-            ],
+            attempts=attempts(r.attempts),
             timings=dict(r.timings.seconds),
+            fallback_grasps=[
+                convert.from_grasp(g, f"fallback_grasps[{i}]")
+                for i, g in enumerate(r.fallback_grasps)
+            ],
+            fallback_attempts=attempts(r.fallback_attempts),
         )
 
     def close(self) -> None:
