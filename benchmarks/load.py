@@ -455,6 +455,8 @@ def main(argv: list[str] | None = None) -> int:
             "overload_clients": args.overload,
             "channels": args.channels,
             "overload_channels": "per-client",
+            "client_requests": "serialized once, sent as bytes (the generator does not serialize "
+            "the 2.2 MB frame on every call)",
         },
         "plan_ms_p50": c1["latency_ms"]["p50"] if c1 else float("nan"),
         "cpu_s_per_request": c1["cpu_s_per_request"] if c1 else float("nan"),

@@ -351,7 +351,8 @@ def multilevel_sdf_grids(
         levels: grid points per axis, e.g. [17, 33, 65].
         bands: band per refinement step in cells of the coarser level (last value repeats).
         first: (K, n0, n0, n0) level-0 grids already evaluated (e.g. at ranking, before a small
-            test-time refinement: the next level's band, 1.75 coarse cells, covers the change).
+            test-time refinement: the next level's band, 1.75 coarse cells, covers the change);
+            its decoder queries count as 0.
     Returns:
         (grids (K, n, n, n) float32 SDF metres indexed [k, ix, iy, iz], origin (3,) metres of
         grid point [0, 0, 0] in the canonical frame, spacing metres, decoder queries per level).
