@@ -350,8 +350,10 @@ def overload(
     return row
 
 
-def make_request() -> bytes:
-    """A PlanGrasps request for a fixed frame (captured once from the executor)."""
+def make_request(depth_dtype: str = "float32") -> bytes:
+    """A PlanGrasps request for a fixed frame (captured once from the executor); its depth as
+    float32 metres or uint16 millimetres (what a RealSense client sends: 1.5 MB, not 2.2 MB)."""
+    from scgrasp import convert
     from services.executor.config import ExecutorConfig
     from services.executor.server import start
 
@@ -362,6 +364,8 @@ def make_request() -> bytes:
         frame = ex.Capture(epb.CaptureRequest(), timeout=30).frame
     finally:
         h.stop(0)
+    if depth_dtype != "float32":
+        frame = convert.to_frame(convert.from_frame(frame, "frame"), depth_dtype)
     return opb.PlanRequest(
         frame=frame, prompt=PROMPT, options=opb.PlanOptions(completion=opb.COMPLETION_ON)
     ).SerializeToString()
@@ -403,6 +407,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cores", type=int, default=os.cpu_count() or 1, help="the stack's CPUs")
     ap.add_argument("--overload", type=int, default=192, help="overload clients (0: skip)")
     ap.add_argument(
+        "--depth-dtype",
+        default="uint16",
+        choices=["uint16", "float32"],
+        help="the request frame's depth: uint16 millimetres as a RealSense client sends (1.5 MB "
+        "request), or float32 metres (2.2 MB)",
+    )
+    ap.add_argument(
         "--channels",
         default="shared",
         choices=["per-client", "shared"],
@@ -423,7 +434,7 @@ def main(argv: list[str] | None = None) -> int:
             ap.error("--address needs --metrics-urls (the orchestrator's first)")
         args.stack, modes = "remote", (True,)
         start = target_factory("remote", args.address, urls)
-    request = make_request()
+    request = make_request(args.depth_dtype)
     rows = []
     per_client = args.channels == "per-client"
     for batching in modes:
@@ -455,6 +466,8 @@ def main(argv: list[str] | None = None) -> int:
             "overload_clients": args.overload,
             "channels": args.channels,
             "overload_channels": "per-client",
+            "depth_dtype": args.depth_dtype,
+            "request_bytes": len(request),
             "client_requests": "serialized once, sent as bytes (the generator does not serialize "
             "the 2.2 MB frame on every call)",
         },

@@ -99,9 +99,11 @@ class Client:
         gripper: str = "franka",
         seed: int = 0,
         timeout_s: float = 30.0,
+        depth_dtype: str = "float32",
     ) -> Plan:
+        """``depth_dtype`` "uint16" sends the depth as millimetres (half the bytes)."""
         req = pb.PlanRequest(
-            frame=convert.to_frame(frame),
+            frame=convert.to_frame(frame, depth_dtype),
             prompt=prompt,
             category=category,
             options=_options(completion, top_k, gripper, seed),

@@ -136,10 +136,22 @@ def from_camera(c: pb.Camera, field: str) -> Camera:
     return Camera(intr, from_pose(c.camera_to_world, f"{field}.camera_to_world"), c.name)
 
 
-def to_frame(f: RGBDFrame) -> pb.RGBDFrame:
+def depth_to_millimetres(depth: np.ndarray) -> np.ndarray:
+    """Metres (NaN / <= 0 = missing) -> uint16 millimetres, 0 = missing (a RealSense z16 image:
+    half the bytes of float32, 1 mm steps, at most 65.5 m)."""
+    d = np.asarray(depth, dtype=np.float64)
+    ok = np.isfinite(d) & (d > 0)
+    return np.where(ok, np.clip(np.rint(d * 1e3), 1, 65535), 0).astype(np.uint16)
+
+
+def to_frame(f: RGBDFrame, depth_dtype: str = "float32") -> pb.RGBDFrame:
+    """``depth_dtype``: "float32" metres, or "uint16" millimetres (``depth_to_millimetres``)."""
+    if depth_dtype not in ("float32", "uint16"):
+        raise ValueError(f"depth_dtype must be float32 or uint16, got {depth_dtype!r}")
+    depth = depth_to_millimetres(f.depth) if depth_dtype == "uint16" else f.depth.astype(np.float32)
     return pb.RGBDFrame(
         rgb=to_tensor(f.rgb.astype(np.uint8)),
-        depth=to_tensor(f.depth.astype(np.float32)),
+        depth=to_tensor(depth),
         camera=to_camera(f.camera),
         stamp_s=f.stamp_s,
         frame_id=f.frame_id,
@@ -149,7 +161,7 @@ def to_frame(f: RGBDFrame) -> pb.RGBDFrame:
 def from_frame(f: pb.RGBDFrame, field: str) -> RGBDFrame:
     """Decode and check an RGB-D frame: sizes agree with each other and the intrinsics."""
     rgb = from_tensor(f.rgb, f"{field}.rgb", dtype="uint8", ndim=3, last_dim=3)
-    depth = from_tensor(f.depth, f"{field}.depth", dtype=("float32", "float64"), ndim=2)
+    depth = from_tensor(f.depth, f"{field}.depth", dtype=("float32", "float64", "uint16"), ndim=2)
     if rgb.shape[:2] != depth.shape:
         raise InvalidArgument(
             f"{field}.depth", f"size {depth.shape} differs from rgb size {rgb.shape[:2]}"
@@ -161,6 +173,8 @@ def from_frame(f: pb.RGBDFrame, field: str) -> RGBDFrame:
             f"{field}.camera.intrinsics",
             f"size {k.width}x{k.height} differs from the image {depth.shape[1]}x{depth.shape[0]}",
         )
+    if depth.dtype == np.uint16:  # millimetres, 0 = missing
+        depth = np.where(depth > 0, depth.astype(np.float32) * 1e-3, np.float32(np.nan))
     depth = depth.astype(np.float32)
     if not np.any(np.isfinite(depth) & (depth > 0)):
         raise InvalidArgument(f"{field}.depth", "no valid depth pixel (all missing, NaN or <= 0)")

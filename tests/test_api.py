@@ -60,6 +60,18 @@ def test_frame_round_trip_and_bad_frames():
     np.testing.assert_allclose(back.camera.camera_to_world, f.camera.camera_to_world, atol=1e-9)
     np.testing.assert_array_equal(back.depth, f.depth)
 
+    # depth as uint16 millimetres (RealSense z16): half the bytes, 1 mm steps, 0 = missing
+    f.depth[0, :5] = [0.8004, 0.0, np.nan, -1.0, 1.2346]
+    mm = convert.to_frame(f, depth_dtype="uint16")
+    assert mm.depth.dtype == "uint16" and len(mm.depth.data) * 2 == len(msg.depth.data)
+    back = convert.from_frame(mm, "frame")
+    assert back.depth.dtype == np.float32
+    np.testing.assert_allclose(back.depth[0, [0, 4]], [0.800, 1.235], atol=1e-6)
+    assert np.isnan(back.depth[0, 1:4]).all()
+    np.testing.assert_allclose(back.depth[1:], 0.8, atol=1e-6)
+    with pytest.raises(ValueError, match="depth_dtype"):
+        convert.to_frame(f, depth_dtype="int8")
+
     bad = pb.RGBDFrame()
     bad.CopyFrom(msg)
     bad.depth.CopyFrom(convert.to_tensor(np.ones((10, 10), np.float32)))
