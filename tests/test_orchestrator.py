@@ -11,6 +11,7 @@ import pytest
 from orchestrator.clients import make_channel
 from orchestrator.config import StageBatching
 from orchestrator.stack import start_stack
+from scgrasp import convert
 from scgrasp.api.v1 import executor_pb2 as epb
 from scgrasp.api.v1 import executor_pb2_grpc, orchestrator_pb2_grpc
 from scgrasp.api.v1 import orchestrator_pb2 as opb
@@ -48,6 +49,14 @@ def test_plan_with_completion_returns_mesh_and_ranked_grasps(stack):
     assert list(r.in_cone) == sorted(r.in_cone, reverse=True)
     for key in ("segment", "complete", "grasp", "rank", "total"):
         assert key in r.timings.seconds
+
+
+def test_plan_accepts_depth_in_millimetres(stack):
+    _, _, orch, frame = stack
+    mm = convert.to_frame(convert.from_frame(frame, "frame"), "uint16")
+    assert mm.depth.dtype == "uint16"
+    r = orch.PlanGrasps(_plan(mm), timeout=120)
+    assert r.category == "apple" and len(r.grasps) >= 1
 
 
 def test_concurrent_requests_form_batches(stack):
