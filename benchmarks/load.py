@@ -63,19 +63,15 @@ def _client_worker(
     out,
     backoff_s: float = 0.0,
     per_client_channels: bool = True,
-    preserialized: bool = True,
 ) -> None:
     """Child process: `concurrency` threads send PlanGrasps for `seconds` after a warm-up; a
     thread whose request failed waits `backoff_s` before the next (overload). Each thread is
     one client with its own connection (``per_client_channels``; else all share one).
-    ``preserialized``: the request goes out as the bytes it was serialized to once (as load
-    generators such as ghz do), so the generator's own serialization of a 2.2 MB frame per call
-    is not in the measured latency; else each call serializes the message."""
-    req = request_bytes if preserialized else opb.PlanRequest.FromString(request_bytes)
+    The request goes out as the bytes it was serialized to once (as load generators such as ghz
+    do), so the generator's own serialization of the frame on every call is not in the measured
+    latency (it had put the overload's rejection p99 at 780 ms: orchestrator/README.md)."""
 
     def plan_stub(channel: grpc.Channel):
-        if not preserialized:
-            return orchestrator_pb2_grpc.OrchestratorServiceStub(channel).PlanGrasps
         return channel.unary_unary(
             PLAN_METHOD, request_serializer=None, response_deserializer=opb.PlanResponse.FromString
         )
@@ -97,7 +93,7 @@ def _client_worker(
                 return
             code, details = "OK", ""
             try:
-                plan(req, timeout=timeout_s)
+                plan(request_bytes, timeout=timeout_s)
             except grpc.RpcError as e:
                 code, details = e.code().name, e.details() or ""
             t1 = time.monotonic()
@@ -232,7 +228,6 @@ def run_level(
     timeout_s,
     backoff_s=0.0,
     per_client_channels=True,
-    preserialized=True,
 ) -> dict:
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
@@ -246,7 +241,6 @@ def run_level(
         q,
         backoff_s,
         per_client_channels,
-        preserialized,
     )
     p = ctx.Process(target=_client_worker, args=args)
     p.start()

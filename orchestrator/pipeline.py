@@ -220,6 +220,15 @@ class Pipeline:
         is_cancelled: Callable[[], bool] | None = None,
     ) -> orchestrator_pb2.PlanResponse:
         """Segment, complete (unless off), generate and rank grasps. ``deadline``: monotonic s."""
+        return self._plan(request, deadline, is_cancelled)[0]
+
+    def _plan(
+        self,
+        request: orchestrator_pb2.PlanRequest,
+        deadline: float,
+        is_cancelled: Callable[[], bool] | None,
+    ) -> tuple[orchestrator_pb2.PlanResponse, RGBDFrame, np.ndarray]:
+        """``plan``, and the decoded frame and target mask it worked on."""
         t0 = time.monotonic()
         timings: dict[str, float] = {}
         opts = request.options
@@ -232,8 +241,6 @@ class Pipeline:
             )
         frame = convert.from_frame(request.frame, "frame")  # validate before queueing
         completion = opts.completion != orchestrator_pb2.COMPLETION_OFF
-        k = opts.top_k or self.config.top_k
-        cone = opts.cone_deg or self.config.cone_deg
 
         t = time.monotonic()
         item = segment_pb2.SegmentItem(frame=request.frame, prompts=[request.prompt])
@@ -267,7 +274,7 @@ class Pipeline:
             resp.completed.CopyFrom(done.mesh)
             surface = done.surface
         grasps, inside = self._ranked_grasps(
-            frame, mask, surface, table, opts, k, cone, deadline, is_cancelled, timings
+            frame, mask, surface, table, opts, deadline, is_cancelled, timings
         )
         resp.grasps.extend(grasps)
         resp.in_cone.extend(inside)
@@ -276,7 +283,7 @@ class Pipeline:
         self.metrics.pipeline.labels("PlanGrasps", "on" if completion else "off").observe(
             timings["total"]
         )
-        return resp
+        return resp, frame, mask
 
     def _ranked_grasps(
         self,
@@ -285,14 +292,15 @@ class Pipeline:
         surface: types_pb2.PointCloud,
         table: types_pb2.Plane,
         opts: orchestrator_pb2.PlanOptions,
-        k: int,
-        cone: float,
         deadline: float,
         is_cancelled: Callable[[], bool] | None,
         timings: dict[str, float],
     ) -> tuple[list[types_pb2.Grasp], list[bool]]:
-        """Grasps on ``surface`` (the scene outside ``mask`` as obstacles), ranked: the top
-        ``k``, those in the ``cone`` around vertical first; and which are in the cone."""
+        """Grasps on ``surface`` (the scene outside ``mask`` as obstacles), ranked: the top K,
+        those in the cone around vertical first (``opts`` or the config); and which are in the
+        cone."""
+        k = opts.top_k or self.config.top_k
+        cone = opts.cone_deg or self.config.cone_deg
         t = time.monotonic()
         gitem = grasp_pb2.GenerateItem(
             object=surface,
@@ -350,7 +358,7 @@ class Pipeline:
         except grpc.RpcError as e:
             raise _downstream("executor", address, e) from e
         t_capture = time.monotonic() - t0
-        plan = self.plan(
+        plan, frame, mask = self._plan(
             orchestrator_pb2.PlanRequest(
                 frame=cap.frame,
                 prompt=request.prompt,
@@ -375,15 +383,12 @@ class Pipeline:
         ):
             # nothing on the completed shape planned, the scene is as captured: grasps on the
             # observed points, as with completion off
-            opts = request.options
             grasps, _ = self._ranked_grasps(
-                convert.from_frame(cap.frame, "frame"),
-                convert.decode_mask(plan.mask, "plan.mask"),
+                frame,
+                mask,
                 plan.partial,
                 convert.to_plane(self.table),
-                opts,
-                opts.top_k or self.config.top_k,
-                opts.cone_deg or self.config.cone_deg,
+                request.options,
                 deadline,
                 is_cancelled,
                 {},
