@@ -298,6 +298,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--refine-steps", type=int, default=d.refine_steps, help="test-time refinement")
     ap.add_argument("--refine-space", default=d.refine_space, choices=["latent", "planes"])
     ap.add_argument("--refine-lr", type=float, default=d.refine_lr)
+    ap.add_argument(
+        "--sdf-precision",
+        default=d.sdf_precision,
+        choices=["auto", "float32", "bfloat16"],
+        help="decoder precision for ranking and meshing (auto: bfloat16 on AMX/AVX512-BF16)",
+    )
     ap.add_argument("--refine-queries", type=int, default=d.refine_queries)
     ap.add_argument(
         "--free-space-pool",
@@ -369,6 +375,7 @@ def main(argv: list[str] | None = None) -> int:
             rank_grid=a.rank_grid,
             reuse_rank_grid=not a.no_reuse_rank_grid,
             seen_empty_scale=a.seen_empty_scale,
+            sdf_precision=a.sdf_precision,
         ),
     )
     have = set(registry.categories()) & set(cats)
@@ -570,6 +577,8 @@ def main(argv: list[str] | None = None) -> int:
             "rank_grid": a.rank_grid,
             "reuse_rank_grid": not a.no_reuse_rank_grid,
             "seen_empty_scale": a.seen_empty_scale,
+            "sdf_precision": a.sdf_precision,
+            "sdf_dtype": str(next(iter(completers.values())).sdf_dtype) if completers else None,
             "threads": a.threads,
             "checkpoints": a.checkpoints,
             "objects": a.objects or "procedural test split",

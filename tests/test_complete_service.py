@@ -337,3 +337,28 @@ def test_bad_depth_is_invalid_argument(random_server):
     ok = _item(p, cam, depth=convert.to_tensor(np.full((120, 160), np.nan, np.float32)))
     resp = stub.Complete(pb.CompleteRequest(category="bottle", items=[ok], resolution=17))
     assert len(resp.results) == 1
+
+
+def test_bfloat16_decoder_matches_float32():
+    """The bfloat16 decoder (``sdf_precision``) gives the float32 surface: same signs on a
+    committed checkpoint's 33^3 grid almost everywhere, SDF near the surface within 0.1 mm."""
+    from services.complete.inference import multilevel_sdf_grids, sdf_dtype
+    from services.complete.registry import ModelRegistry
+
+    with pytest.raises(ValueError, match="sdf_precision"):
+        sdf_dtype("float16")
+    assert sdf_dtype("auto") in (torch.float32, torch.bfloat16)
+    model = ModelRegistry(DEFAULT_CHECKPOINTS).get("can").model
+    gen = torch.Generator().manual_seed(0)
+    with torch.inference_mode():
+        z = model.diffusion.latent_mean + model.diffusion.latent_std * torch.randn(
+            2, model.cfg.latent_dim, generator=gen
+        )
+        planes, g = model.vae.decode(z)
+        ref = multilevel_sdf_grids(model, planes, g, [17, 33])[0]
+        low = multilevel_sdf_grids(model, planes, g, [17, 33], dtype=torch.bfloat16)[0]
+    assert low.dtype == np.float32
+    near = np.abs(ref) < 0.005
+    assert near.sum() > 100
+    assert np.abs(low - ref)[near].mean() < 1e-4
+    assert (np.sign(low) == np.sign(ref)).mean() > 0.995

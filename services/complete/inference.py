@@ -115,6 +115,29 @@ class InferenceConfig:
     icp_max_translation_m: float = 0.015  # largest displacement of an observed point
     icp_max_rotation_deg: float = 20.0
     icp_iterations: int = 30
+    # precision of the decoder evaluations that rank and mesh (not the refinement's gradients):
+    # "float32", "bfloat16", or "auto" = bfloat16 where the CPU multiplies it natively (AMX or
+    # AVX512-BF16: the decoder's MLP 2.8x faster here; SDF within 0.02 mm mean near the surface)
+    sdf_precision: str = "auto"
+
+
+def native_bfloat16() -> bool:
+    """Whether this CPU multiplies bfloat16 natively (AMX tiles or AVX512-BF16); without it
+    bfloat16 is emulated and slower than float32. torch exposes the test only privately."""
+    cpu = torch.cpu
+    try:
+        return bool(cpu._is_amx_tile_supported() or cpu._is_avx512_bf16_supported())
+    except AttributeError:
+        return False
+
+
+def sdf_dtype(precision: str) -> torch.dtype:
+    """The dtype of ``InferenceConfig.sdf_precision``."""
+    if precision == "auto":
+        return torch.bfloat16 if native_bfloat16() else torch.float32
+    if precision not in ("float32", "bfloat16"):
+        raise ValueError(f"sdf_precision must be auto, float32 or bfloat16, got {precision!r}")
+    return getattr(torch, precision)
 
 
 @dataclass
@@ -299,14 +322,19 @@ def batched_sdf(
     g: torch.Tensor,
     q: torch.Tensor,
     max_queries: int = 16384,
+    dtype: torch.dtype = torch.float32,
 ) -> torch.Tensor:
-    """SDF (K, M) metres of K shapes at (K, M, 3) canonical query points, in decoder calls of at
-    most ``max_queries`` points in all (groups of shapes, or slices of one shape's queries), so
-    the activations stay cache-sized whatever the batch."""
+    """SDF (K, M) metres (float32) of K shapes at (K, M, 3) canonical query points, in decoder
+    calls of at most ``max_queries`` points in all (groups of shapes, or slices of one shape's
+    queries), so the activations stay cache-sized whatever the batch. ``dtype``: the decoder's
+    compute precision (bfloat16 under CPU autocast)."""
     k, m = q.shape[:2]
     out = q.new_empty(k, m)
     if m == 0:
         return out
+    if dtype != torch.float32:
+        with torch.autocast("cpu", dtype=dtype):
+            return batched_sdf(model, planes, g, q, max_queries, torch.float32)
     if m >= max_queries:
         for i in range(k):
             for j in range(0, m, max_queries):
@@ -337,6 +365,7 @@ def multilevel_sdf_grids(
     bands: tuple[float, ...] = (1.75, 1.5),
     chunk: int = 16384,
     first: torch.Tensor | None = None,
+    dtype: torch.dtype = torch.float32,
 ) -> tuple[np.ndarray, np.ndarray, float, list[int]]:
     """SDF of K shapes on a ``levels[-1]``^3 grid over the cube, evaluated coarse to fine.
 
@@ -353,6 +382,7 @@ def multilevel_sdf_grids(
         first: (K, n0, n0, n0) level-0 grids already evaluated (e.g. at ranking, before a small
             test-time refinement: the next level's band, 1.75 coarse cells, covers the change);
             its decoder queries count as 0.
+        dtype: the decoder's compute precision (``batched_sdf``).
     Returns:
         (grids (K, n, n, n) float32 SDF metres indexed [k, ix, iy, iz], origin (3,) metres of
         grid point [0, 0, 0] in the canonical frame, spacing metres, decoder queries per level).
@@ -362,7 +392,7 @@ def multilevel_sdf_grids(
     k = planes.shape[0]
 
     def run(q: torch.Tensor) -> torch.Tensor:  # (K, M, 3) -> (K, M)
-        return batched_sdf(model, planes, g, q, chunk)
+        return batched_sdf(model, planes, g, q, chunk, dtype)
 
     n0 = levels[0]
     if first is not None:
@@ -434,6 +464,7 @@ class Completer:
             " clouds)"
         )
         self.category = model.cfg.category
+        self.sdf_dtype = sdf_dtype(self.config.sdf_precision)
 
     # ---------------------------------------------------------------- steps
 
@@ -504,7 +535,9 @@ class Completer:
         pad = np.zeros((len(queries), width, 3))
         for i, q in enumerate(queries):
             pad[i, : len(q)] = q
-        sdf = batched_sdf(self.model, planes, g, torch.as_tensor(pad, dtype=torch.float32))
+        sdf = batched_sdf(
+            self.model, planes, g, torch.as_tensor(pad, dtype=torch.float32), dtype=self.sdf_dtype
+        )
         sdf = sdf.numpy()
         seen_empty = self._seen_empty(items, planes, g)
         out, row = [], 0
@@ -542,7 +575,7 @@ class Completer:
             return out
         sel = torch.tensor([r for r, _, _ in rows])
         grids, origin, spacing, _ = multilevel_sdf_grids(
-            self.model, planes[sel], g[sel], [cfg.rank_grid]
+            self.model, planes[sel], g[sel], [cfg.rank_grid], dtype=self.sdf_dtype
         )
         for (r, k, it), grid in zip(rows, grids, strict=True):
             it.rank_grids[k] = torch.from_numpy(grid)
@@ -795,7 +828,7 @@ class Completer:
         reuse = self.config.reuse_rank_grid and levels[0] == self.config.rank_grid
         first = torch.stack(first) if reuse and all(f is not None for f in first) else None
         grids, origin, spacing, counts = multilevel_sdf_grids(
-            self.model, planes, g, levels, first=first
+            self.model, planes, g, levels, first=first, dtype=self.sdf_dtype
         )
         t4 = time.perf_counter()
         shared["grid"] = (t4 - t_ref) / n
@@ -810,7 +843,11 @@ class Completer:
                     continue
                 j = starts[i] + int(k)
                 grid_k, _, _, _ = multilevel_sdf_grids(
-                    self.model, all_planes[j : j + 1], all_g[j : j + 1], levels
+                    self.model,
+                    all_planes[j : j + 1],
+                    all_g[j : j + 1],
+                    levels,
+                    dtype=self.sdf_dtype,
                 )
                 out = self._mesh(it, grid_k[0], origin, spacing, timings)
                 if not isinstance(out, str):

@@ -14,6 +14,7 @@ import argparse
 import logging
 import threading
 from pathlib import Path
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -46,6 +47,11 @@ class CompleteConfig(BaseModel):
     refine_steps: int = Field(
         InferenceConfig.refine_steps, ge=0, le=200, description="test-time refinement steps"
     )
+    sdf_precision: Literal["auto", "float32", "bfloat16"] = Field(
+        InferenceConfig.sdf_precision,
+        description="decoder precision for ranking and meshing (auto: bfloat16 where the CPU "
+        "has AMX or AVX512-BF16)",
+    )
     torch_threads: int | None = Field(None, ge=1, description="torch intra-op threads")
     preload: bool = Field(False, description="load the models before reporting SERVING")
 
@@ -65,6 +71,7 @@ def start(config: CompleteConfig, *, block_until_ready: bool = False) -> Service
             ddim_steps=config.ddim_steps,
             resolution=config.resolution,
             refine_steps=config.refine_steps,
+            sdf_precision=config.sdf_precision,
         ),
     )
     found = registry.categories()
@@ -103,6 +110,9 @@ def parse_config(argv: list[str] | None = None) -> CompleteConfig:
     parser.add_argument("--ddim-steps", type=int, help="DDIM steps")
     parser.add_argument("--resolution", type=int, help="default marching-cubes grid")
     parser.add_argument("--refine-steps", type=int, help="test-time refinement steps (default 10)")
+    parser.add_argument(
+        "--sdf-precision", choices=["auto", "float32", "bfloat16"], help="decoder precision"
+    )
     parser.add_argument("--threads", type=int, help="torch intra-op threads")
     parser.add_argument("--preload", action="store_true", help="load models before SERVING")
     args = parser.parse_args(argv)
@@ -119,6 +129,7 @@ def parse_config(argv: list[str] | None = None) -> CompleteConfig:
         ("ddim_steps", args.ddim_steps),
         ("resolution", args.resolution),
         ("refine_steps", args.refine_steps),
+        ("sdf_precision", args.sdf_precision),
         ("torch_threads", args.threads),
     ):
         if value is not None:
