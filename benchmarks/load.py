@@ -344,9 +344,15 @@ def overload(
     return row
 
 
-def make_request(depth_dtype: str = "float32") -> bytes:
-    """A PlanGrasps request for a fixed frame (captured once from the executor); its depth as
-    float32 metres or uint16 millimetres (what a RealSense client sends: 1.5 MB, not 2.2 MB)."""
+#: How the request's frame is sent: raw float32 metres (2.2 MB), raw uint16 millimetres (what a
+#: RealSense z16 stream gives: 1.5 MB), or compressed: rgb PNG (lossless) or JPEG and depth a
+#: 16-bit PNG (~0.23 MB for the load scene).
+FRAME_ENCODINGS = ("png", "jpeg", "uint16", "float32")
+
+
+def make_request(encoding: str = "float32") -> bytes:
+    """A PlanGrasps request for a fixed frame (captured once from the executor), its images as
+    ``encoding`` says (``FRAME_ENCODINGS``)."""
     from scgrasp import convert
     from services.executor.config import ExecutorConfig
     from services.executor.server import start
@@ -358,8 +364,12 @@ def make_request(depth_dtype: str = "float32") -> bytes:
         frame = ex.Capture(epb.CaptureRequest(), timeout=30).frame
     finally:
         h.stop(0)
-    if depth_dtype != "float32":
-        frame = convert.to_frame(convert.from_frame(frame, "frame"), depth_dtype)
+    if encoding != "float32":
+        decoded = convert.from_frame(frame, "frame")
+        if encoding == "uint16":
+            frame = convert.to_frame(decoded, "uint16")
+        else:
+            frame = convert.to_frame(decoded, image_format=encoding)
     return opb.PlanRequest(
         frame=frame, prompt=PROMPT, options=opb.PlanOptions(completion=opb.COMPLETION_ON)
     ).SerializeToString()
@@ -401,11 +411,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cores", type=int, default=os.cpu_count() or 1, help="the stack's CPUs")
     ap.add_argument("--overload", type=int, default=192, help="overload clients (0: skip)")
     ap.add_argument(
-        "--depth-dtype",
-        default="uint16",
-        choices=["uint16", "float32"],
-        help="the request frame's depth: uint16 millimetres as a RealSense client sends (1.5 MB "
-        "request), or float32 metres (2.2 MB)",
+        "--frame-encoding",
+        default="png",
+        choices=FRAME_ENCODINGS,
+        help="the request frame: png = rgb PNG + depth 16-bit PNG (lossless, 0.23 MB), jpeg = rgb "
+        "JPEG + depth PNG, uint16 = raw millimetre depth (1.5 MB), float32 = raw metres (2.2 MB)",
     )
     ap.add_argument(
         "--channels",
@@ -428,7 +438,7 @@ def main(argv: list[str] | None = None) -> int:
             ap.error("--address needs --metrics-urls (the orchestrator's first)")
         args.stack, modes = "remote", (True,)
         start = target_factory("remote", args.address, urls)
-    request = make_request(args.depth_dtype)
+    request = make_request(args.frame_encoding)
     rows = []
     per_client = args.channels == "per-client"
     for batching in modes:
@@ -460,7 +470,7 @@ def main(argv: list[str] | None = None) -> int:
             "overload_clients": args.overload,
             "channels": args.channels,
             "overload_channels": "per-client",
-            "depth_dtype": args.depth_dtype,
+            "frame_encoding": args.frame_encoding,
             "request_bytes": len(request),
             "client_requests": "serialized once, sent as bytes (the generator does not serialize "
             "the 2.2 MB frame on every call)",

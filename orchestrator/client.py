@@ -100,10 +100,13 @@ class Client:
         seed: int = 0,
         timeout_s: float = 30.0,
         depth_dtype: str = "float32",
+        image_format: str | None = None,
     ) -> Plan:
-        """``depth_dtype`` "uint16" sends the depth as millimetres (half the bytes)."""
+        """``depth_dtype`` "uint16" sends the depth as millimetres (half the bytes);
+        ``image_format`` "png" (lossless) or "jpeg" compresses the rgb image so and the depth as
+        a 16-bit PNG (a simulated 640 x 480 frame: 0.23 MB instead of 2.2)."""
         req = pb.PlanRequest(
-            frame=convert.to_frame(frame, depth_dtype),
+            frame=convert.to_frame(frame, depth_dtype, image_format),
             prompt=prompt,
             category=category,
             options=_options(completion, top_k, gripper, seed),

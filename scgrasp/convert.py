@@ -6,9 +6,11 @@ Every decoder takes the field path it reads (e.g. ``"items[2].frame.depth"``) an
 
 from __future__ import annotations
 
+import io
 import math
 
 import numpy as np
+from PIL import Image, UnidentifiedImageError
 
 from scgrasp.api.v1 import types_pb2 as pb
 from scgrasp.errors import InvalidArgument
@@ -144,31 +146,106 @@ def depth_to_millimetres(depth: np.ndarray) -> np.ndarray:
     return np.where(ok, np.clip(np.rint(d * 1e3), 1, 65535), 0).astype(np.uint16)
 
 
-def to_frame(f: RGBDFrame, depth_dtype: str = "float32") -> pb.RGBDFrame:
-    """``depth_dtype``: "float32" metres, or "uint16" millimetres (``depth_to_millimetres``)."""
+#: Compressed frame images: rgb as PNG (lossless) or JPEG, depth always as a 16-bit PNG.
+IMAGE_FORMATS = ("png", "jpeg")
+JPEG_QUALITY = 95
+_DEPTH_MODES = ("I;16", "I;16B", "I;16L", "I")  # how Pillow opens a 16-bit grayscale PNG
+
+
+def encode_image(image: np.ndarray, fmt: str) -> bytes:
+    """An (H, W, 3) uint8 or (H, W) uint16 image as a PNG (fast, level 1) or JPEG file."""
+    bio = io.BytesIO()
+    if fmt == "png":
+        Image.fromarray(image).save(bio, "PNG", compress_level=1)
+    elif fmt == "jpeg":
+        Image.fromarray(image).save(bio, "JPEG", quality=JPEG_QUALITY)
+    else:
+        raise ValueError(f"image format must be one of {IMAGE_FORMATS}, got {fmt!r}")
+    return bio.getvalue()
+
+
+def decode_image(
+    data: bytes, field: str, size: tuple[int, int], formats: tuple[str, ...], modes: tuple[str, ...]
+) -> np.ndarray:
+    """A PNG / JPEG file (``formats`` as Pillow names them) -> array, checked against the
+    expected (height, width) from its header before any pixel is decoded (no image bomb)."""
+    try:
+        img = Image.open(io.BytesIO(data), formats=list(formats))
+    except (UnidentifiedImageError, OSError, ValueError, Image.DecompressionBombError) as e:
+        raise InvalidArgument(field, f"not a {' or '.join(formats)} file ({e})") from None
+    w, h = img.size
+    if w * h * 4 > MAX_TENSOR_BYTES:
+        raise InvalidArgument(field, f"image of {w}x{h} pixels exceeds the limit")
+    if (h, w) != size:
+        raise InvalidArgument(
+            field, f"image is {w}x{h}, the camera intrinsics say {size[1]}x{size[0]}"
+        )
+    if img.mode not in modes:
+        raise InvalidArgument(field, f"image mode {img.mode!r}; expected {' or '.join(modes)}")
+    try:
+        img.load()
+    except Exception as e:  # whatever a decoder raises on a client's bytes is the client's error
+        raise InvalidArgument(field, f"corrupt {img.format} data ({e})") from None
+    return np.asarray(img)
+
+
+def to_frame(
+    f: RGBDFrame, depth_dtype: str = "float32", image_format: str | None = None
+) -> pb.RGBDFrame:
+    """``depth_dtype``: "float32" metres, or "uint16" millimetres (``depth_to_millimetres``).
+    ``image_format`` "png" or "jpeg": the rgb image compressed so (``rgb_encoded``) and the
+    depth as a 16-bit PNG of millimetres (``depth_encoded``, whatever ``depth_dtype``)."""
     if depth_dtype not in ("float32", "uint16"):
         raise ValueError(f"depth_dtype must be float32 or uint16, got {depth_dtype!r}")
+    msg = pb.RGBDFrame(camera=to_camera(f.camera), stamp_s=f.stamp_s, frame_id=f.frame_id)
+    rgb = np.ascontiguousarray(f.rgb, dtype=np.uint8)
+    if image_format is not None:
+        msg.rgb_encoded = encode_image(rgb, image_format)
+        msg.depth_encoded = encode_image(depth_to_millimetres(f.depth), "png")
+        return msg
     depth = depth_to_millimetres(f.depth) if depth_dtype == "uint16" else f.depth.astype(np.float32)
-    return pb.RGBDFrame(
-        rgb=to_tensor(f.rgb.astype(np.uint8)),
-        depth=to_tensor(depth),
-        camera=to_camera(f.camera),
-        stamp_s=f.stamp_s,
-        frame_id=f.frame_id,
-    )
+    msg.rgb.CopyFrom(to_tensor(rgb))
+    msg.depth.CopyFrom(to_tensor(depth))
+    return msg
+
+
+def _one_of(f: pb.RGBDFrame, field: str, name: str) -> bool:
+    """Whether image ``name`` comes encoded (``<name>_encoded``) rather than as its Tensor."""
+    encoded = bool(getattr(f, f"{name}_encoded"))
+    if encoded and not is_empty(getattr(f, name)):
+        raise InvalidArgument(f"{field}.{name}_encoded", f"set either {name} or {name}_encoded")
+    return encoded
 
 
 def from_frame(f: pb.RGBDFrame, field: str) -> RGBDFrame:
-    """Decode and check an RGB-D frame: sizes agree with each other and the intrinsics."""
-    rgb = from_tensor(f.rgb, f"{field}.rgb", dtype="uint8", ndim=3, last_dim=3)
-    depth = from_tensor(f.depth, f"{field}.depth", dtype=("float32", "float64", "uint16"), ndim=2)
+    """Decode and check an RGB-D frame: sizes agree with each other and the intrinsics; each
+    image raw (Tensor) or encoded (PNG / JPEG bytes)."""
+    rgb_encoded = _one_of(f, field, "rgb")
+    depth_encoded = _one_of(f, field, "depth")
+    camera = from_camera(f.camera, f"{field}.camera")
+    k = camera.intrinsics
+    size = (k.height, k.width)
+    if rgb_encoded:
+        rgb = decode_image(f.rgb_encoded, f"{field}.rgb_encoded", size, ("PNG", "JPEG"), ("RGB",))
+    else:
+        rgb = from_tensor(f.rgb, f"{field}.rgb", dtype="uint8", ndim=3, last_dim=3)
+    if depth_encoded:
+        depth = decode_image(
+            f.depth_encoded, f"{field}.depth_encoded", size, ("PNG",), _DEPTH_MODES
+        )
+        if depth.dtype != np.uint16:
+            if depth.min() < 0 or depth.max() > 65535:
+                raise InvalidArgument(f"{field}.depth_encoded", "values outside 16 bits")
+            depth = depth.astype(np.uint16)
+    else:
+        depth = from_tensor(
+            f.depth, f"{field}.depth", dtype=("float32", "float64", "uint16"), ndim=2
+        )
     if rgb.shape[:2] != depth.shape:
         raise InvalidArgument(
             f"{field}.depth", f"size {depth.shape} differs from rgb size {rgb.shape[:2]}"
         )
-    camera = from_camera(f.camera, f"{field}.camera")
-    k = camera.intrinsics
-    if (k.height, k.width) != depth.shape:
+    if size != depth.shape:
         raise InvalidArgument(
             f"{field}.camera.intrinsics",
             f"size {k.width}x{k.height} differs from the image {depth.shape[1]}x{depth.shape[0]}",

@@ -10,6 +10,7 @@ import pytest
 
 from scgrasp import convert
 from scgrasp.api.v1 import types_pb2 as pb
+from scgrasp.convert import is_empty
 from scgrasp.errors import InvalidArgument
 from scgrasp.geometry import look_at
 from scgrasp.types import Camera, CameraIntrinsics, Grasp, PointCloud, RGBDFrame
@@ -126,3 +127,46 @@ def test_grasp_round_trip():
     back = convert.from_grasp(convert.to_grasp(g), "g")
     np.testing.assert_allclose(back.pose, pose, atol=1e-9)
     assert back.width == pytest.approx(0.05) and back.gripper == "franka"
+
+
+def test_frame_compressed_images_round_trip_and_bad_ones():
+    """rgb as PNG (lossless) or JPEG, depth as a 16-bit PNG of millimetres: decoded to the same
+    frame; a file that is not an image, the wrong size, the wrong mode, or both forms of one
+    image are INVALID_ARGUMENT naming the field."""
+    f = _frame()
+    v, u = np.mgrid[0:48, 0:64]
+    f.rgb[:] = np.stack([4 * u, 5 * v, 2 * (u + v)], -1).astype(np.uint8)  # smooth, like a scene
+    f.rgb[5] = 255  # and one sharp line: PNG is exact
+    f.depth[0, :3] = [0.8004, 0.0, np.nan]
+    raw = convert.to_frame(f, depth_dtype="uint16")
+    png = convert.to_frame(f, image_format="png")
+    assert is_empty(png.rgb) and is_empty(png.depth) and png.rgb_encoded[:4] == b"\x89PNG"
+    a, b = convert.from_frame(raw, "frame"), convert.from_frame(png, "frame")
+    np.testing.assert_array_equal(a.rgb, b.rgb)
+    np.testing.assert_array_equal(a.depth, b.depth)  # NaN where missing, in both
+    jpg = convert.from_frame(convert.to_frame(f, image_format="jpeg"), "frame")
+    assert jpg.rgb.shape == f.rgb.shape and np.abs(jpg.rgb.astype(int) - f.rgb).mean() < 4
+    with pytest.raises(ValueError, match="image format"):
+        convert.to_frame(f, image_format="webp")
+
+    bad = pb.RGBDFrame()
+    bad.CopyFrom(png)
+    bad.rgb_encoded = b"GIF89a not an image"
+    with pytest.raises(InvalidArgument, match=r"frame\.rgb_encoded.*not a PNG or JPEG"):
+        convert.from_frame(bad, "frame")
+    bad.CopyFrom(png)
+    bad.depth_encoded = convert.encode_image(np.zeros((10, 12), np.uint16), "png")
+    with pytest.raises(InvalidArgument, match=r"frame\.depth_encoded.*12x10"):
+        convert.from_frame(bad, "frame")
+    bad.CopyFrom(png)
+    bad.depth_encoded = convert.encode_image(f.rgb, "png")  # 8-bit colour is not depth
+    with pytest.raises(InvalidArgument, match=r"frame\.depth_encoded.*mode"):
+        convert.from_frame(bad, "frame")
+    bad.CopyFrom(png)
+    bad.depth_encoded = png.depth_encoded[: len(png.depth_encoded) // 2]  # truncated
+    with pytest.raises(InvalidArgument, match=r"frame\.depth_encoded"):
+        convert.from_frame(bad, "frame")
+    bad.CopyFrom(png)
+    bad.rgb.CopyFrom(raw.rgb)
+    with pytest.raises(InvalidArgument, match=r"frame\.rgb_encoded.*either"):
+        convert.from_frame(bad, "frame")

@@ -59,6 +59,23 @@ def test_plan_accepts_depth_in_millimetres(stack):
     assert r.category == "apple" and len(r.grasps) >= 1
 
 
+def test_plan_accepts_compressed_images(stack):
+    """A PNG-compressed frame (lossless) segments to the same mask as the raw one; a broken
+    image is INVALID_ARGUMENT naming its field, and the stack still serves."""
+    _, _, orch, frame = stack
+    png = convert.to_frame(convert.from_frame(frame, "frame"), image_format="png")
+    assert png.ByteSize() * 4 < frame.ByteSize()
+    raw = orch.PlanGrasps(_plan(frame, opb.COMPLETION_OFF), timeout=120)
+    small = orch.PlanGrasps(_plan(png, opb.COMPLETION_OFF), timeout=120)
+    assert small.category == raw.category and list(small.mask.counts) == list(raw.mask.counts)
+    png.depth_encoded = png.depth_encoded[:1000]
+    with pytest.raises(grpc.RpcError) as e:
+        orch.PlanGrasps(_plan(png, opb.COMPLETION_OFF), timeout=60)
+    assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+    assert "frame.depth_encoded" in e.value.details()
+    assert orch.PlanGrasps(_plan(frame, opb.COMPLETION_OFF), timeout=120).grasps
+
+
 def test_concurrent_requests_form_batches(stack):
     s, _, orch, frame = stack
     errors = []
@@ -103,24 +120,20 @@ def test_pick_end_to_end(stack):
 
 
 def test_pick_falls_back_to_the_observed_points_only_when_nothing_moved(stack):
-    """A scene where (bench pick, at this commit's checkpoints) no grasp on the completed bowl
-    planned: the grasps on the observed points are tried next. Whatever the checkpoints give,
-    the fallback runs exactly when no grasp of the plan was executed, and never when the
-    request turns it off."""
+    """A scene where (at this commit's checkpoints, bfloat16 decoder) no grasp on the
+    completed bottle planned: the grasps on the observed points are tried next. Whatever the
+    checkpoints give, the fallback runs exactly when no grasp of the plan was executed, and
+    never when the request turns it off."""
     _, ex, orch, _ = stack
-    reset = epb.ResetRequest(
-        seed=1302009,
-        layout="random",
-        clutter=epb.CLUTTER_NORMAL,
-        target_category="bowl",
-        depth_noise=True,
-    )
+    reset = epb.ResetRequest(seed=1301002, layout="B", clutter=epb.CLUTTER_NORMAL, depth_noise=True)
     tried = (epb.OUTCOME_COLLISION, epb.OUTCOME_GRASP_FAILED, epb.OUTCOME_SUCCESS)
     for no_fallback in (False, True):
         ex.Reset(reset, timeout=120)
         r = orch.Pick(
             opb.PickRequest(
-                prompt="white bowl", options=opb.PlanOptions(seed=1302009), no_fallback=no_fallback
+                prompt="clear glass bottle",
+                options=opb.PlanOptions(seed=1301002),
+                no_fallback=no_fallback,
             ),
             timeout=300,
         )
@@ -128,7 +141,7 @@ def test_pick_falls_back_to_the_observed_points_only_when_nothing_moved(stack):
         if no_fallback or executed:
             assert not r.fallback_grasps and not r.fallback_attempts
         else:
-            assert r.fallback_grasps, "the observed bowl gave no grasp to fall back on"
+            assert r.fallback_grasps, "the observed bottle gave no grasp to fall back on"
             assert len(r.fallback_attempts) == len(r.fallback_grasps)
             assert r.success == any(a.outcome == epb.OUTCOME_SUCCESS for a in r.fallback_attempts)
         if not no_fallback:

@@ -99,8 +99,15 @@ def observe(executor, category: str, seed: int, clutter: str = "normal") -> Obse
     )
 
 
-def collect(out: Path, minutes: float, base_seed: int, max_grasps: int = 40) -> None:
-    """Run trials until ``minutes`` pass; append rows to ``out`` (npz) as they come."""
+def collect(
+    out: Path,
+    minutes: float,
+    base_seed: int,
+    max_grasps: int = 40,
+    categories: tuple[str, ...] = CATEGORIES,
+) -> None:
+    """Run trials until ``minutes`` pass, the target's category cycling through
+    ``categories``; append rows to ``out`` (npz) as they come."""
     import torch
 
     from scgrasp.ranking import rank_indices
@@ -117,7 +124,7 @@ def collect(out: Path, minutes: float, base_seed: int, max_grasps: int = 40) -> 
     t_end = time.time() + 60 * minutes
     k = 0
     while time.time() < t_end:
-        category = CATEGORIES[k % len(CATEGORIES)]
+        category = categories[k % len(categories)]
         seed = base_seed + k
         if seed >= TRAIN_SEED_LIMIT:
             raise ValueError("training seeds must stay below 900,000")
@@ -279,6 +286,7 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--out", type=Path, default=Path("data/grasp/trials.npz"))
     c.add_argument("--minutes", type=float, default=20.0)
     c.add_argument("--seed", type=int, default=500_000, help="first scene seed (< 900,000)")
+    c.add_argument("--categories", default=",".join(CATEGORIES), help="target categories, cycled")
     f = sub.add_parser("fit", help="npz -> scorer JSON")
     f.add_argument("--data", type=Path, nargs="+", default=[Path("data/grasp/trials.npz")])
     f.add_argument("--out", type=Path, default=Path(__file__).with_name("scorer.json"))
@@ -286,7 +294,11 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     if args.cmd == "collect":
-        collect(args.out, args.minutes, args.seed)
+        cats = tuple(c for c in args.categories.split(",") if c)
+        unknown = sorted(set(cats) - set(CATEGORIES))
+        if unknown or not cats:
+            ap.error(f"--categories: unknown {unknown}; known: {list(CATEGORIES)}")
+        collect(args.out, args.minutes, args.seed, categories=cats)
     else:
         data = args.data[0]
         if len(args.data) > 1:

@@ -75,18 +75,22 @@ class Camera(_message.Message):
     def __init__(self, intrinsics: _Optional[_Union[CameraIntrinsics, _Mapping]] = ..., camera_to_world: _Optional[_Union[Pose, _Mapping]] = ..., name: _Optional[str] = ...) -> None: ...
 
 class RGBDFrame(_message.Message):
-    __slots__ = ("rgb", "depth", "camera", "stamp_s", "frame_id")
+    __slots__ = ("rgb", "depth", "camera", "stamp_s", "frame_id", "rgb_encoded", "depth_encoded")
     RGB_FIELD_NUMBER: _ClassVar[int]
     DEPTH_FIELD_NUMBER: _ClassVar[int]
     CAMERA_FIELD_NUMBER: _ClassVar[int]
     STAMP_S_FIELD_NUMBER: _ClassVar[int]
     FRAME_ID_FIELD_NUMBER: _ClassVar[int]
+    RGB_ENCODED_FIELD_NUMBER: _ClassVar[int]
+    DEPTH_ENCODED_FIELD_NUMBER: _ClassVar[int]
     rgb: Tensor
     depth: Tensor
     camera: Camera
     stamp_s: float
     frame_id: str
-    def __init__(self, rgb: _Optional[_Union[Tensor, _Mapping]] = ..., depth: _Optional[_Union[Tensor, _Mapping]] = ..., camera: _Optional[_Union[Camera, _Mapping]] = ..., stamp_s: _Optional[float] = ..., frame_id: _Optional[str] = ...) -> None: ...
+    rgb_encoded: bytes
+    depth_encoded: bytes
+    def __init__(self, rgb: _Optional[_Union[Tensor, _Mapping]] = ..., depth: _Optional[_Union[Tensor, _Mapping]] = ..., camera: _Optional[_Union[Camera, _Mapping]] = ..., stamp_s: _Optional[float] = ..., frame_id: _Optional[str] = ..., rgb_encoded: _Optional[bytes] = ..., depth_encoded: _Optional[bytes] = ...) -> None: ...
 
 class PointCloud(_message.Message):
     __slots__ = ("frame", "points", "normals", "colors")
