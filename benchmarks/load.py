@@ -350,9 +350,10 @@ def overload(
 FRAME_ENCODINGS = ("png", "jpeg", "uint16", "float32")
 
 
-def make_request(encoding: str = "float32") -> bytes:
-    """A PlanGrasps request for a fixed frame (captured once from the executor), its images as
-    ``encoding`` says (``FRAME_ENCODINGS``)."""
+def make_request(encoding: str = "float32", depth_noise: bool = False) -> bytes:
+    """A PlanGrasps request for a fixed frame (captured once from the executor, with the
+    simulated D435i depth noise if asked), its images as ``encoding`` says
+    (``FRAME_ENCODINGS``)."""
     from scgrasp import convert
     from services.executor.config import ExecutorConfig
     from services.executor.server import start
@@ -360,7 +361,7 @@ def make_request(encoding: str = "float32") -> bytes:
     h = start(ExecutorConfig(), block_until_ready=True)
     try:
         ex = executor_pb2_grpc.ExecutorServiceStub(make_channel(h.address))
-        ex.Reset(epb.ResetRequest(**SCENE), timeout=120)
+        ex.Reset(epb.ResetRequest(**SCENE, depth_noise=depth_noise), timeout=120)
         frame = ex.Capture(epb.CaptureRequest(), timeout=30).frame
     finally:
         h.stop(0)
@@ -418,6 +419,12 @@ def main(argv: list[str] | None = None) -> int:
         "JPEG + depth PNG, uint16 = raw millimetre depth (1.5 MB), float32 = raw metres (2.2 MB)",
     )
     ap.add_argument(
+        "--depth-noise",
+        action="store_true",
+        help="capture the request frame with the simulated depth noise (a real camera's frame: "
+        "its depth PNG is ~4x larger than the noise-free one's)",
+    )
+    ap.add_argument(
         "--channels",
         default="shared",
         choices=["per-client", "shared"],
@@ -438,7 +445,7 @@ def main(argv: list[str] | None = None) -> int:
             ap.error("--address needs --metrics-urls (the orchestrator's first)")
         args.stack, modes = "remote", (True,)
         start = target_factory("remote", args.address, urls)
-    request = make_request(args.frame_encoding)
+    request = make_request(args.frame_encoding, args.depth_noise)
     rows = []
     per_client = args.channels == "per-client"
     for batching in modes:
@@ -471,6 +478,7 @@ def main(argv: list[str] | None = None) -> int:
             "channels": args.channels,
             "overload_channels": "per-client",
             "frame_encoding": args.frame_encoding,
+            "depth_noise": args.depth_noise,
             "request_bytes": len(request),
             "client_requests": "serialized once, sent as bytes (the generator does not serialize "
             "the 2.2 MB frame on every call)",
