@@ -230,7 +230,14 @@ def isotonic(p: np.ndarray, y: np.ndarray, n_knots: int = 10) -> tuple[np.ndarra
     return np.asarray([0.0, *xs, 1.0]), np.asarray([ys[0], *ys, ys[-1]])
 
 
-def fit(data: Path, out: Path, l2: float = 3.0, folds: int = 5, seed: int = 0) -> dict:
+def fit(
+    data: Path,
+    out: Path,
+    l2: float = 3.0,
+    folds: int = 5,
+    seed: int = 0,
+    sources: list[Path] | None = None,
+) -> dict:
     """Fit the scorer on collected trials, calibrate it on out-of-fold predictions, write JSON
     with the model and a report (success by decile of the held-out scores)."""
     d = np.load(data)
@@ -264,7 +271,7 @@ def fit(data: Path, out: Path, l2: float = 3.0, folds: int = 5, seed: int = 0) -
         "heldout_brier": float(np.mean((calibrated - y) ** 2)),
         "heldout_deciles": deciles,
         "l2": l2,
-        "data": str(data),
+        "data": [str(p) for p in sources or [data]],
     }
     out.write_text(json.dumps({"model": model.to_json(), "report": report}, indent=1) + "\n")
     log.info("scorer: %d trials, held-out AUC %.3f -> %s", len(y), auc, out)
@@ -308,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
                 data,
                 **{k: np.concatenate([p[k] for p in parts]) for k in ("features", "labels")},
             )
-        print(json.dumps(fit(data, args.out, args.l2), indent=1))
+        print(json.dumps(fit(data, args.out, args.l2, sources=args.data), indent=1))
     return 0
 
 
