@@ -120,19 +120,26 @@ def test_pick_end_to_end(stack):
 
 
 def test_pick_falls_back_to_the_observed_points_only_when_nothing_moved(stack):
-    """A scene where (at this commit's checkpoints, bfloat16 decoder) no grasp on the
-    completed bottle planned: the grasps on the observed points are tried next. Whatever the
-    checkpoints give, the fallback runs exactly when no grasp of the plan was executed, and
-    never when the request turns it off."""
+    """A scene where (at this commit's checkpoints and grasp scorer) no grasp on the completed
+    apple planned: the grasps on the observed points are tried next. Whatever the models give,
+    the fallback runs exactly when no grasp of the plan was executed, and never when the
+    request turns it off. (The scene depends on the models: after retraining, pick one where
+    bench pick reports ``fallback_grasps`` > 0 and nothing executed.)"""
     _, ex, orch, _ = stack
-    reset = epb.ResetRequest(seed=1301002, layout="B", clutter=epb.CLUTTER_NORMAL, depth_noise=True)
+    reset = epb.ResetRequest(
+        seed=1300001,
+        layout="random",
+        clutter=epb.CLUTTER_HARD,
+        target_category="apple",
+        depth_noise=True,
+    )
     tried = (epb.OUTCOME_COLLISION, epb.OUTCOME_GRASP_FAILED, epb.OUTCOME_SUCCESS)
     for no_fallback in (False, True):
         ex.Reset(reset, timeout=120)
         r = orch.Pick(
             opb.PickRequest(
-                prompt="clear glass bottle",
-                options=opb.PlanOptions(seed=1301002),
+                prompt="green apple",
+                options=opb.PlanOptions(seed=1300001),
                 no_fallback=no_fallback,
             ),
             timeout=300,
@@ -141,7 +148,7 @@ def test_pick_falls_back_to_the_observed_points_only_when_nothing_moved(stack):
         if no_fallback or executed:
             assert not r.fallback_grasps and not r.fallback_attempts
         else:
-            assert r.fallback_grasps, "the observed bottle gave no grasp to fall back on"
+            assert r.fallback_grasps, "the observed apple gave no grasp to fall back on"
             assert len(r.fallback_attempts) == len(r.fallback_grasps)
             assert r.success == any(a.outcome == epb.OUTCOME_SUCCESS for a in r.fallback_attempts)
         if not no_fallback:
