@@ -12,6 +12,21 @@ whether the executor lifted and held the object. ``fit`` fits an L2-regularised 
 on the features (``scorer.expand``) and an isotonic calibration map on held-out folds.
 
 This tool runs the executor in-process (it is not part of the service, which never imports it).
+
+The committed ``scorer.json`` (its ``report`` has the held-out calibration by decile):
+
+    collect --out data/grasp/trials_c.npz --seed 610000     # 102 trials (session 1)
+    collect --out data/grasp/trials_d.npz --seed 620000     #  59 (session 1)
+    collect --out data/grasp/trials_e.npz --seed 640000 --minutes 40 --categories hammer  # 681
+    collect --out data/grasp/trials_f.npz --seed 650000 --minutes 40     # 544
+    fit --data data/grasp/trials_{c,d,e,f}.npz
+
+1,386 trials, out-of-fold AUC 0.908 (the previous model, fitted on c and d only, scored 0.874 /
+0.866 on the trials of e / f it never saw). Hammers got their own run because the previous
+model extrapolated wrongly where it had few trials: its score rose again past an 8 cm lever
+arm about the closing axis, so grasps at a hammer's handle end, far from its centre of mass,
+ranked first and dropped during the hold; the refit's score falls with the lever (synthetic
+sweep over the hammer trials' features: 0.49 at 0, 0.44 at 6 cm, 0.35 at 14 cm).
 """
 
 from __future__ import annotations
