@@ -60,13 +60,6 @@ class OrchestratorConfig(BaseModel):
         description="Pick with completion: when no grasp on the completed shape plans (or there "
         "is none), try grasps on the observed points (PickRequest.no_fallback turns it off)",
     )
-    observed_support_points: int = Field(
-        10,
-        ge=0,
-        description="with completion: grasps whose pads close on fewer observed target points "
-        "than this rank after those that close on more, within each cone group (0 = the "
-        "paper's ranking: cone, then score)",
-    )
     free_space_pool: int = Field(
         4,
         ge=0,

@@ -42,9 +42,8 @@ from scgrasp.errors import (
     Unavailable,
 )
 from scgrasp.geometry import backproject, pool_depth
-from scgrasp.grippers import get_gripper
 from scgrasp.objects import CATEGORIES
-from scgrasp.ranking import in_cone, observed_support, rank_grasps
+from scgrasp.ranking import in_cone, rank_grasps
 from scgrasp.types import Plane, PointCloud, RGBDFrame
 
 log = logging.getLogger(__name__)
@@ -274,9 +273,8 @@ class Pipeline:
             timings["complete"] = time.monotonic() - t
             resp.completed.CopyFrom(done.mesh)
             surface = done.surface
-        observed = convert.from_cloud(inst.cloud, "segment.cloud").points if completion else None
         grasps, inside = self._ranked_grasps(
-            frame, mask, surface, table, opts, deadline, is_cancelled, timings, observed
+            frame, mask, surface, table, opts, deadline, is_cancelled, timings
         )
         resp.grasps.extend(grasps)
         resp.in_cone.extend(inside)
@@ -297,12 +295,10 @@ class Pipeline:
         deadline: float,
         is_cancelled: Callable[[], bool] | None,
         timings: dict[str, float],
-        observed: np.ndarray | None = None,
     ) -> tuple[list[types_pb2.Grasp], list[bool]]:
         """Grasps on ``surface`` (the scene outside ``mask`` as obstacles), ranked: the top K,
-        those in the cone around vertical first (``opts`` or the config), with ``observed``
-        target points (a completed ``surface``) those whose pads close on at least
-        ``observed_support_points`` of them next; and which are in the cone."""
+        those in the cone around vertical first (``opts`` or the config); and which are in the
+        cone."""
         k = opts.top_k or self.config.top_k
         cone = opts.cone_deg or self.config.cone_deg
         t = time.monotonic()
@@ -322,12 +318,7 @@ class Pipeline:
         grasps = [
             convert.from_grasp(g, f"grasp.grasps[{i}]") for i, g in enumerate(generated.grasps)
         ]
-        supported = None
-        need = self.config.observed_support_points
-        if observed is not None and need > 0 and grasps:
-            spec = get_gripper(opts.gripper or "franka")
-            supported = [observed_support(g, observed, spec) >= need for g in grasps]
-        ranked = rank_grasps(grasps, k, cone, supported)
+        ranked = rank_grasps(grasps, k, cone)
         inside = in_cone(np.array([g.approach for g in ranked]).reshape(-1, 3), cone)
         timings["rank"] = time.monotonic() - t
         return [convert.to_grasp(g) for g in ranked], [bool(x) for x in inside]

@@ -5,10 +5,6 @@ i.e. approach . (0, 0, -1) >= cos(cone_deg), are preferred. Each group (inside /
 cone) is ordered by score, highest first (ties keep the input order); the top ``k`` are taken
 from inside the cone, filled from outside it when the cone holds fewer than ``k``. The executor
 tries them in that order until the motion planner succeeds.
-
-Optionally (``supported``) a third key sits between the two: within each cone group, grasps
-that close on something the camera saw (``observed_support``: observed target points in the
-volume the pads sweep) come before those that close only on completed, unobserved surface.
 """
 
 from __future__ import annotations
@@ -17,7 +13,6 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from scgrasp.grippers import GripperSpec
 from scgrasp.types import Grasp
 
 CONE_DEG = 40.0
@@ -34,53 +29,22 @@ def in_cone(approaches: np.ndarray, cone_deg: float = CONE_DEG) -> np.ndarray:
 
 
 def rank_indices(
-    approaches: np.ndarray,
-    scores: np.ndarray,
-    k: int = TOP_K,
-    cone_deg: float = CONE_DEG,
-    supported: np.ndarray | None = None,
+    approaches: np.ndarray, scores: np.ndarray, k: int = TOP_K, cone_deg: float = CONE_DEG
 ) -> np.ndarray:
-    """Indices of the ranked top ``k`` of M grasps given (M, 3) approaches and (M,) scores
-    (and optionally (M,) bool ``supported``, the key between cone and score)."""
+    """Indices of the ranked top ``k`` of M grasps given (M, 3) approaches and (M,) scores."""
     scores = np.asarray(scores, dtype=float).reshape(-1)
     if len(scores) == 0 or k <= 0:
         return np.zeros(0, dtype=int)
     inside = in_cone(approaches, cone_deg)
-    sup = np.ones(len(scores), bool) if supported is None else np.asarray(supported, bool)
     # lexsort: last key primary; stable, so equal scores keep their input order
-    order = np.lexsort((-scores, ~sup, ~inside))
+    order = np.lexsort((-scores, ~inside))
     return order[:k]
 
 
-def observed_support(grasp: Grasp, points: np.ndarray, gripper: GripperSpec) -> int:
-    """How many of the observed (N, 3) points (the grasp's frame) lie in the volume the pads
-    sweep when they close from ``grasp.width``: between them along X, within a pad's depth
-    along Y, along the pads' length along Z."""
-    if len(points) == 0:
-        return 0
-    local = (np.asarray(points, dtype=float) - grasp.pose[:3, 3]) @ grasp.pose[:3, :3]
-    _, fy, fz = gripper.finger_size
-    tip = gripper.finger_tip_depth
-    inside = (
-        (np.abs(local[:, 0]) <= grasp.width / 2.0)
-        & (np.abs(local[:, 1]) <= fy / 2.0)
-        & (local[:, 2] <= tip)
-        & (local[:, 2] >= tip - fz)
-    )
-    return int(inside.sum())
-
-
-def rank_grasps(
-    grasps: Sequence[Grasp],
-    k: int = TOP_K,
-    cone_deg: float = CONE_DEG,
-    supported: Sequence[bool] | None = None,
-) -> list[Grasp]:
-    """The ranked top ``k`` grasps: in-cone first by score, then the rest by score (with
-    ``supported``: supported before unsupported within each cone group)."""
+def rank_grasps(grasps: Sequence[Grasp], k: int = TOP_K, cone_deg: float = CONE_DEG) -> list[Grasp]:
+    """The ranked top ``k`` grasps: in-cone first by score, then the rest by score."""
     if not grasps:
         return []
     approaches = np.stack([g.pose[:3, 2] for g in grasps])
     scores = np.array([g.score for g in grasps])
-    sup = None if supported is None else np.asarray(supported, bool)
-    return [grasps[i] for i in rank_indices(approaches, scores, k, cone_deg, sup)]
+    return [grasps[i] for i in rank_indices(approaches, scores, k, cone_deg)]

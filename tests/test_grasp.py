@@ -10,8 +10,8 @@ from grpc_health.v1 import health_pb2, health_pb2_grpc
 from scgrasp import convert
 from scgrasp.api.v1 import grasp_pb2 as pb
 from scgrasp.api.v1 import grasp_pb2_grpc
-from scgrasp.grippers import FRANKA, GRIPPERS
-from scgrasp.ranking import in_cone, observed_support, rank_grasps, rank_indices
+from scgrasp.grippers import GRIPPERS
+from scgrasp.ranking import in_cone, rank_grasps, rank_indices
 from scgrasp.types import Grasp, Plane, PointCloud
 from services.grasp.collision import CollisionParams, frame_coords, hits_gripper
 from services.grasp.server import GRASP_MAX_MESSAGE_BYTES, GraspConfig, start
@@ -130,27 +130,6 @@ def test_ranking_k_and_ties():
     assert rank_indices(a, s, k=5).tolist() == [1, 3, 0, 2, 7]  # stable among equal scores
     assert rank_indices(a, s, k=0).tolist() == []
     assert len(rank_indices(a, s, k=20)) == 8
-
-
-def test_ranking_observed_support_between_cone_and_score():
-    """Supported grasps (pads closing on observed points) first within each cone group; the
-    cone still comes first. The support count is the points in the volume the pads sweep."""
-    grasps = [_g(_tilted(0), 0.9), _g(_tilted(10), 0.6), _g(_tilted(70), 0.95)]
-    ranked = rank_grasps(grasps, k=3, supported=[False, True, True])
-    assert [g.score for g in ranked] == [0.6, 0.9, 0.95]
-    g = Grasp(np.eye(4), width=0.04, score=0.5)  # TCP at the origin, closing along x
-    pts = np.array(
-        [
-            [0.0, 0.0, 0.0],  # at the TCP
-            [0.019, 0.009, -0.03],  # inside, near a corner of the swept volume
-            [0.03, 0.0, 0.0],  # beyond the pads (width 40 mm)
-            [0.0, 0.02, 0.0],  # beside the pads (20 mm deep)
-            [0.0, 0.0, 0.03],  # past the fingertips
-            [0.0, 0.0, -0.06],  # behind the pads, towards the palm
-        ]
-    )
-    assert observed_support(g, pts, FRANKA) == 2
-    assert observed_support(g, np.zeros((0, 3)), FRANKA) == 0
 
 
 # --------------------------------------------------------------------------- server
