@@ -42,6 +42,7 @@ All lengths metres, all times seconds.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import time
@@ -332,19 +333,18 @@ def batched_sdf(
     out = q.new_empty(k, m)
     if m == 0:
         return out
-    if dtype != torch.float32:
-        with torch.autocast("cpu", dtype=dtype):
-            return batched_sdf(model, planes, g, q, max_queries, torch.float32)
-    if m >= max_queries:
-        for i in range(k):
-            for j in range(0, m, max_queries):
-                out[i : i + 1, j : j + max_queries] = model.sdf(
-                    planes[i : i + 1], g[i : i + 1], q[i : i + 1, j : j + max_queries]
-                )
-        return out
-    step = max(1, max_queries // m)
-    for i in range(0, k, step):
-        out[i : i + step] = model.sdf(planes[i : i + step], g[i : i + step], q[i : i + step])
+    low = dtype != torch.float32
+    with torch.autocast("cpu", dtype=dtype) if low else contextlib.nullcontext():
+        if m >= max_queries:
+            for i in range(k):
+                for j in range(0, m, max_queries):
+                    out[i : i + 1, j : j + max_queries] = model.sdf(
+                        planes[i : i + 1], g[i : i + 1], q[i : i + 1, j : j + max_queries]
+                    )
+            return out
+        step = max(1, max_queries // m)
+        for i in range(0, k, step):
+            out[i : i + step] = model.sdf(planes[i : i + step], g[i : i + step], q[i : i + step])
     return out
 
 
