@@ -49,7 +49,9 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import open3d as o3d
 import torch
+import torch._dynamo  # at start, not on first use: see below
 import torch.nn.functional as F
 import trimesh
 
@@ -59,6 +61,10 @@ from services.complete.data import canonical_from_observation, sample_surface
 from services.complete.model import CompletionModel, extract_surface
 
 log = logging.getLogger(__name__)
+
+# Imported with the module, not on first use: the first torch.optim.Adam (the refinement) imports
+# torch._dynamo, 1.8 s here, and ICP imports Open3D, 0.9 s: the first request after a start
+# took 2.2 s instead of 0.23 s. Now the process pays them at start, before SERVING.
 
 MODE_DIFFUSION = "diffusion"
 MODE_FALLBACK = "encoder_fallback"
@@ -269,8 +275,6 @@ def icp_correction(
     apply to the *completion* (the inverse of the observed -> surface transform), info). T is the
     identity when the fit does not improve or the correction exceeds the configured bounds.
     """
-    import open3d as o3d
-
     reg = o3d.pipelines.registration
     facing = np.einsum("nd,nd->n", normals, camera - surface) > 0
     info: dict = {"icp_applied": False}
