@@ -149,7 +149,7 @@ def depth_to_millimetres(depth: np.ndarray) -> np.ndarray:
 #: Compressed frame images: rgb as PNG (lossless) or JPEG, depth always as a 16-bit PNG.
 IMAGE_FORMATS = ("png", "jpeg")
 JPEG_QUALITY = 95
-_DEPTH_MODES = ("I;16", "I;16B", "I;16L", "I")  # how Pillow opens a 16-bit grayscale PNG
+_DEPTH_MODES = ("I;16",)  # how Pillow (>= 11) opens a 16-bit grayscale PNG: uint16 pixels
 
 
 def encode_image(image: np.ndarray, fmt: str) -> bytes:
@@ -233,10 +233,6 @@ def from_frame(f: pb.RGBDFrame, field: str) -> RGBDFrame:
         depth = decode_image(
             f.depth_encoded, f"{field}.depth_encoded", size, ("PNG",), _DEPTH_MODES
         )
-        if depth.dtype != np.uint16:
-            if depth.min() < 0 or depth.max() > 65535:
-                raise InvalidArgument(f"{field}.depth_encoded", "values outside 16 bits")
-            depth = depth.astype(np.uint16)
     else:
         depth = from_tensor(
             f.depth, f"{field}.depth", dtype=("float32", "float64", "uint16"), ndim=2
