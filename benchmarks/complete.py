@@ -323,6 +323,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--resolution", type=int, default=d.resolution, help="final grid points per axis"
     )
+    ap.add_argument(
+        "--thin-ratio",
+        type=float,
+        default=d.thin_ratio,
+        help="one more grid level for shapes no deeper inside than this many cells (0: never)",
+    )
     ap.add_argument("--rank-grid", type=int, default=d.rank_grid, help="seen-empty ranking grid")
     ap.add_argument(
         "--no-reuse-rank-grid",
@@ -372,6 +378,7 @@ def main(argv: list[str] | None = None) -> int:
             carve_margin_m=a.carve_margin,
             refine_scene_free=a.refine_scene_free,
             resolution=a.resolution,
+            thin_ratio=a.thin_ratio,
             rank_grid=a.rank_grid,
             reuse_rank_grid=not a.no_reuse_rank_grid,
             seen_empty_scale=a.seen_empty_scale,
@@ -574,6 +581,7 @@ def main(argv: list[str] | None = None) -> int:
             "carve_margin_m": a.carve_margin,
             "refine_scene_free": a.refine_scene_free,
             "resolution": a.resolution,
+            "thin_ratio": a.thin_ratio,
             "rank_grid": a.rank_grid,
             "reuse_rank_grid": not a.no_reuse_rank_grid,
             "seen_empty_scale": a.seen_empty_scale,

@@ -362,3 +362,28 @@ def test_bfloat16_decoder_matches_float32():
     assert near.sum() > 100
     assert np.abs(low - ref)[near].mean() < 1e-4
     assert (np.sign(low) == np.sign(ref)).mean() > 0.995
+
+
+def test_thin_walled_shape_is_meshed_one_level_finer():
+    """A bowl's wall is thinner than a 65^3 cell: its completion gets a 129^3 level; an apple's
+    does not; ``thin_ratio=0`` (or an explicit resolution) turns the extra level off."""
+    from dataclasses import replace
+
+    from services.complete.inference import Completer, Observation
+    from services.complete.registry import ModelRegistry
+
+    registry = ModelRegistry(DEFAULT_CHECKPOINTS)
+    levels = {}
+    for category in ("bowl", "apple"):
+        pts, cam = fixed_view(category)[:2]
+        comp = registry.get(category)
+        obs = Observation(pts, cam, seed=0)
+        r = comp.complete([obs])[0]
+        assert r.error == "" and len(r.faces) > 0
+        levels[category] = r.metadata["grid_levels"][-1]
+        if category == "bowl":
+            off = Completer(comp.model, comp.metadata, replace(comp.config, thin_ratio=0.0))
+            assert off.complete([obs])[0].metadata["grid_levels"][-1] == 65
+            assert comp.complete([obs], resolution=65)[0].metadata["grid_levels"][-1] == 65
+            assert r.metadata["thin_level_queries"] > 0
+    assert levels == {"bowl": 129, "apple": 65}

@@ -23,7 +23,9 @@ the camera pose, the table plane) ``Completer.complete`` does, per item:
    the camera saw to be empty (in front of their pixel's observed depth by more than
    ``carve_margin_m``: space beyond the object's own pixels, which the probes of step 3 do not
    reach) are set outside; scikit-image marching cubes; the largest connected pieces kept; to
-   the world frame.
+   the world frame. A thin-walled shape (a bowl: its deepest inside point, the half-thickness of
+   its thickest part, under ``thin_ratio`` grid cells) gets one more level, twice as fine, up to
+   ``thin_max_resolution`` (at 65^3 a bowl's 4 mm wall is under one 4.7 mm cell).
 5. **Alignment**: Open3D point-to-plane ICP of the observed points onto the camera-facing part of
    the completed surface (correspondences within ``icp_max_distance_m``); the correction is kept
    only if it is small (``icp_max_translation_m``, ``icp_max_rotation_deg``) and improves the
@@ -81,6 +83,13 @@ class InferenceConfig:
     ddim_steps: int = 8
     coarse_resolution: int = 33
     resolution: int = 65  # final marching-cubes grid (33 refined 2x near the surface)
+    # a shape whose deepest inside point is under thin_ratio cells of the final grid deep (every
+    # part thinner than 2 * thin_ratio cells) is refined once more, up to thin_max_resolution
+    # (0: never). Measured at 65^3 (bench complete, easy / normal): bowls 0.25-0.47 cells deep,
+    # hammers 0.85-2.4, the other categories >= 2.6. Bowl at 129^3: Chamfer easy 4.30 -> 2.65,
+    # normal 6.07 -> 4.84, hard 7.83 -> 6.32 mm on the same 30 scenes, 248 -> 487 ms p50.
+    thin_ratio: float = 0.6
+    thin_max_resolution: int = 129
     score_points: int = 1024
     probe_points: int = 256
     probe_offsets_m: tuple[float, ...] = (0.01, 0.02, 0.04)
@@ -719,6 +728,14 @@ class Completer:
             grid[tuple(idx[out].T)] = spacing
         return grid, info
 
+    def _thin(self, grids: list[np.ndarray], spacing: float, levels: list[int]) -> list[int]:
+        """Items whose grid has no inside point deeper than ``thin_ratio`` cells (and one more
+        level fits under ``thin_max_resolution``): they are meshed one level finer."""
+        cfg = self.config
+        if (levels[-1] - 1) * 2 + 1 > cfg.thin_max_resolution:
+            return []
+        return [i for i, gr in enumerate(grids) if 0 < -float(gr.min()) < cfg.thin_ratio * spacing]
+
     def _surface(
         self, grid: np.ndarray, origin: np.ndarray, spacing: float, world_from_grid: np.ndarray
     ) -> trimesh.Trimesh | None:
@@ -834,13 +851,33 @@ class Completer:
         grids, origin, spacing, counts = multilevel_sdf_grids(
             self.model, planes, g, levels, first=first, dtype=self.sdf_dtype
         )
+        grids = list(grids)
+        spacings = [spacing] * n
+        item_levels = [levels] * n
+        thin_queries = [0] * n
+        thin = self._thin(grids, spacing, levels) if not resolution else []
+        if thin:
+            # one level finer for the thin-walled shapes, together
+            finer = [levels[-1], (levels[-1] - 1) * 2 + 1]
+            sel_thin = torch.tensor(thin)
+            fine, _, fine_spacing, more = multilevel_sdf_grids(
+                self.model,
+                planes[sel_thin],
+                g[sel_thin],
+                finer,
+                first=torch.from_numpy(np.stack([grids[i] for i in thin])),
+                dtype=self.sdf_dtype,
+            )
+            for j, i in enumerate(thin):
+                grids[i], spacings[i] = fine[j], fine_spacing
+                item_levels[i], thin_queries[i] = [*levels, finer[-1]], more[1] // len(thin)
         t4 = time.perf_counter()
         shared["grid"] = (t4 - t_ref) / n
         results = []
         for i, (it, sc) in enumerate(zip(items, scores, strict=True)):
             timings = dict(shared)
             t5 = time.perf_counter()
-            out = self._mesh(it, grids[i], origin, spacing, timings)
+            out = self._mesh(it, grids[i], origin, spacings[i], timings)
             # no surface from the chosen hypothesis: the next best one that has a surface
             for k in np.argsort([-h.score for h in sc]):
                 if not isinstance(out, str) or sc[k].chosen:
@@ -854,6 +891,7 @@ class Completer:
                     dtype=self.sdf_dtype,
                 )
                 out = self._mesh(it, grid_k[0], origin, spacing, timings)
+                item_levels[i], thin_queries[i] = levels, 0
                 if not isinstance(out, str):
                     for h in sc:
                         h.chosen = False
@@ -873,8 +911,9 @@ class Completer:
             out.metadata.update(
                 mode=self.mode,
                 hypotheses=it.hyps,
-                grid_levels=levels,
+                grid_levels=item_levels[i],
                 grid_queries=counts,
+                thin_level_queries=thin_queries[i],
                 refine_steps=self.config.refine_steps if refined else 0,
             )
             if self.fallback_reason:
