@@ -9,6 +9,8 @@ wooden block as the primary target), B (hammer, bowl, apple or bottle) and rando
 the procedural families' *test* split (``--objects DIR``: a mesh folder via ``open_catalog``). The
 prompt is the target's label, with its colour word for generic labels ("pringles can", "wooden
 block", "mallet", "navy blue water bottle", "green bowl"). Ground truth: the renderer's body ids.
+Each scene is also asked for up to two objects it does not hold (``absent_prompts``): the right
+answer is no instance, and ``absent_rejection`` is how often segment gives it.
 """
 
 from __future__ import annotations
@@ -37,6 +39,41 @@ def prompt_for(obj) -> str:
     if obj.label in ("pringles can", "wooden block", "mallet"):
         return obj.label
     return f"{obj.color_name} {obj.label}"
+
+
+#: Colour words of the absent-object prompts.
+ABSENT_COLORS = (
+    "red", "green", "blue", "yellow", "white", "black",
+    "brown", "orange", "purple", "pink", "grey", "beige",
+)  # fmt: skip
+
+
+def absent_prompts(objects, rng: np.random.Generator) -> dict[str, str]:
+    """Prompts for objects that are not in the scene, which segment should answer NOT_FOUND:
+    ``other_category``: a colour an object has, with a category no object has ("red apple"
+    beside a red can and no apple); ``other_colour``: a category that is there, with a colour
+    word none of its objects' colours is named by nor near (Lab distance > 25 from each)."""
+    from scgrasp.objects import CATEGORIES
+    from services.segment.grounding import COLOR_ALIASES, COLOR_TABLE, srgb_to_lab
+
+    out = {}
+    cats = sorted({o.category for o in objects})
+    missing = [c for c in CATEGORIES if c not in cats]
+    if missing:
+        o = objects[int(rng.integers(len(objects)))]
+        out["other_category"] = f"{o.color_name} {missing[int(rng.integers(len(missing)))]}"
+    cat = cats[int(rng.integers(len(cats)))]
+    have = [o.color_name for o in objects if o.category == cat]
+    lab = {w: srgb_to_lab(np.array(COLOR_TABLE[w])) for w in {*ABSENT_COLORS, *have}}
+    far = [
+        w
+        for w in ABSENT_COLORS
+        if not any(h in COLOR_ALIASES.get(w, (w,)) for h in have)
+        and all(np.linalg.norm(lab[w] - lab[h]) > 25 for h in have)
+    ]
+    if far:
+        out["other_colour"] = f"{far[int(rng.integers(len(far)))]} {cat}"
+    return out
 
 
 def _spec(i: int, level: str, seed0: int):
@@ -88,6 +125,7 @@ def run(n_scenes: int, objects: str | None, seed0: int, out_dir=RESULTS) -> dict
     frame_ms: list[float] = []
     batch_ms: list[float] = []
     pending: list = []
+    absent_recs: list[dict] = []
     skipped = 0
     for level in LEVELS:
         recs = []
@@ -111,6 +149,26 @@ def run(n_scenes: int, objects: str | None, seed0: int, out_dir=RESULTS) -> dict
                 stub.Segment(pb.SegmentRequest(items=pending, with_point_cloud=True), timeout=120)
                 batch_ms.append((time.perf_counter() - t) * 1e3)
                 pending = []
+            # objects that are not there: no instance is the right answer (not timed)
+            absent = absent_prompts(
+                scene.objects, np.random.default_rng([seed0, LEVELS.index(level), i])
+            )
+            if absent:
+                ares = stub.Segment(
+                    pb.SegmentRequest(
+                        items=[pb.SegmentItem(frame=item.frame, prompts=list(absent.values()))]
+                    ),
+                    timeout=60,
+                )
+                for kind, ap in zip(absent, ares.results[0].prompts, strict=True):
+                    absent_recs.append(
+                        {
+                            "level": level,
+                            "kind": kind,
+                            "prompt": ap.prompt,
+                            "rejected": not ap.instances,
+                        }
+                    )
             pr = res.results[0].prompts[0]
             gt = f.seg == tgt.body
             rec = {
@@ -169,6 +227,7 @@ def run(n_scenes: int, objects: str | None, seed0: int, out_dir=RESULTS) -> dict
         "frames": len(frame_ms),
         "batches": len(batch_ms),
     }
+    absent = absent_summary(absent_recs)
     data = {
         "settings": {
             "scenes_per_level": n_scenes,
@@ -179,6 +238,8 @@ def run(n_scenes: int, objects: str | None, seed0: int, out_dir=RESULTS) -> dict
         },
         **summary_keys(per_level, lat),
         "levels": per_level,
+        "absent_rejection": absent,
+        "absent_accepted_examples": [r for r in absent_recs if not r["rejected"]][:20],
         "latency": lat,
         "targets": TARGETS["issue"],
         "skipped_scenes": skipped,
@@ -202,6 +263,15 @@ def run(n_scenes: int, objects: str | None, seed0: int, out_dir=RESULTS) -> dict
         "",
         "category_accuracy: the category the service returns (shape classifier and the prompt's "
         "category words together); shape_category_accuracy: the shape classifier alone.",
+        "",
+        "Prompts for objects that are not in the scene, answered with no instance (NOT_FOUND)"
+        " (rejection rate; other_category: a colour in the scene with a category that is not, "
+        "other_colour: a category in the scene with a colour none of its objects has):",
+        "",
+        md_table(
+            [{"level": lv, **v} for lv, v in absent.items()],
+            ["level", "other_category", "other_colour", "all", "prompts"],
+        ),
         "",
         "Latency through gRPC on loopback, 640x480, with point clouds (ms):",
         "",
@@ -302,6 +372,24 @@ def train_classifier(n_scenes: int, seed0: int = 500_000) -> dict:
                 labels.append(CATEGORIES.index(by_body[body].category))
     world.close()
     return train(np.array(feats), np.array(labels), hidden=32, epochs=800, weight_decay=1e-3)
+
+
+def absent_summary(recs: list[dict]) -> dict:
+    """Rejection rate of the absent-object prompts per level (and "all"), by kind and overall."""
+
+    def rate(rs):
+        return float(np.mean([r["rejected"] for r in rs])) if rs else float("nan")
+
+    out = {}
+    for level in (*LEVELS, "all"):
+        sel = [r for r in recs if level in (r["level"], "all")]
+        out[level] = {
+            "other_category": rate([r for r in sel if r["kind"] == "other_category"]),
+            "other_colour": rate([r for r in sel if r["kind"] == "other_colour"]),
+            "all": rate(sel),
+            "prompts": len(sel),
+        }
+    return out
 
 
 def summary_keys(per_level: dict, lat: dict) -> dict:

@@ -215,3 +215,26 @@ def test_fast_segmenter_helpers_match_their_plain_versions():
     assert be._compact(np.array([5, -1, 2, 5, 9, 2])).tolist() == [1, -1, 0, 1, 2, 0]
     joined = be._join(np.array([0, 1, 2, 3, -1]), 4, np.array([3]), np.array([1]))
     assert joined.tolist() == [0, 1, 2, 1, -1]
+
+
+def test_absent_prompts_name_objects_the_scene_does_not_hold():
+    """bench segment's absent-object prompts: a colour that is there with a category that is
+    not, and a category that is there with a colour none of its objects has (nor a near one)."""
+    from types import SimpleNamespace
+
+    from benchmarks.segment import absent_prompts
+    from services.segment.grounding import COLOR_ALIASES
+
+    objs = [
+        SimpleNamespace(category="can", color_name="red"),
+        SimpleNamespace(category="can", color_name="dark red"),
+        SimpleNamespace(category="bowl", color_name="blue"),
+    ]
+    for seed in range(20):
+        p = absent_prompts(objs, np.random.default_rng(seed))
+        color, cat = p["other_category"].rsplit(" ", 1)
+        assert color in ("red", "dark red", "blue") and cat not in ("can", "bowl")
+        color, cat = p["other_colour"].split(" ", 1)
+        have = [o.color_name for o in objs if o.category == cat]
+        assert have and not set(have) & set(COLOR_ALIASES.get(color, (color,)))
+        assert color not in ("red", "brown") or cat != "can"  # named by "red" / "dark red"
