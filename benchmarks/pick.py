@@ -105,8 +105,10 @@ def run_trial(
             "wall_s": time.perf_counter() - t0,
         }
     tried = [a for a in r.attempts if a.outcome != epb.OUTCOME_SKIPPED]
+    tried_more = [a for a in r.more_attempts if a.outcome != epb.OUTCOME_SKIPPED]
     tried_fallback = [a for a in r.fallback_attempts if a.outcome != epb.OUTCOME_SKIPPED]
-    final = (tried + tried_fallback)[-1] if tried or tried_fallback else None
+    chain = tried + tried_more + tried_fallback
+    final = chain[-1] if chain else None
     held = final.held_object_id if final else ""
     # objects the prompt describes as well as the target (same colour and label): holding one
     # of them is what was asked
@@ -124,6 +126,9 @@ def run_trial(
         "detail": final.detail if final else "",
         "held": held,
         "attempts": len(tried),
+        # none of the top K planned: the next ranked grasps of the same shape
+        "more_grasps": len(r.more_grasps),
+        "more_attempts": len(tried_more),
         # completion on, nothing on the completed shape planned: grasps on the observed points
         "fallback_grasps": len(r.fallback_grasps),
         "fallback_attempts": len(tried_fallback),
@@ -146,8 +151,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--no-fallback",
         action="store_true",
-        help="with completion, no grasps on the observed points when none on the completed "
-        "shape plans (the paper's protocol)",
+        help="the top K grasps only (the paper's protocol): no next-ranked grasps when none "
+        "of them plans, nor, with completion, grasps on the observed points",
     )
     ap.add_argument(
         "--merge",
@@ -211,6 +216,9 @@ def main(argv: list[str] | None = None) -> int:
         "unbuildable_scenes": f"redrawn up to {REDRAWS} times (seed + {REDRAW_STRIDE} j)",
         "stack": "embedded" if stack else address,
         "categories": categories,
+        "more": "off (--no-fallback)"
+        if args.no_fallback
+        else "the next 5 ranked grasps of the same shape (orchestrator pick_more)",
         "fallback": "off (--no-fallback)"
         if args.no_fallback
         else "with completion, when no grasp on the completed shape plans: the ranked grasps "
@@ -296,13 +304,29 @@ def summarise(rows: list[dict], settings: dict) -> tuple[dict, str]:
             )
             for m in ("on", "off")
         },
+        "more_used": {
+            m: {
+                "trials": sum(
+                    1 for r in rows if r.get("more_grasps") and r["completion"] == (m == "on")
+                ),
+                "successes": sum(
+                    1
+                    for r in rows
+                    if r.get("more_attempts")
+                    and r["success"]
+                    and not r.get("fallback_attempts")
+                    and r["completion"] == (m == "on")
+                ),
+            }
+            for m in ("on", "off")
+        },
         "fallback_used": {
             "trials": sum(1 for r in rows if r.get("fallback_grasps")),
             "successes": sum(1 for r in rows if r.get("fallback_attempts") and r["success"]),
         },
         "trials": rows,
     }
-    fb = data["fallback_used"]
+    fb, mu = data["fallback_used"], data["more_used"]
     table = md_table(
         [{"category": c, **per_cat[c]} for c in categories] + [{"category": "**mean**", **success}],
         ["category", "completion", "no_completion"],
@@ -317,6 +341,10 @@ lift. Paper (real robot): 80.0% with completion, 56.7% without.
 By setting: {by_setting}
 
 Outcomes: {data["outcomes"]}
+
+Next-ranked grasps (none of the top K planned; {settings.get("more", "not recorded")}):
+tried in {mu["on"]["trials"]} trials with completion ({mu["on"]["successes"]} succeeded with
+one), {mu["off"]["trials"]} without ({mu["off"]["successes"]} succeeded).
 
 Fallback ({settings.get("fallback", "on")}): grasps on the observed points tried in
 {fb["trials"]} trials with completion, {fb["successes"]} of them succeeded.

@@ -19,6 +19,7 @@ import argparse
 import logging
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import grpc
@@ -106,6 +107,10 @@ def pick(args: argparse.Namespace) -> int:
             f"plan {plan.timings.get('total', 0):.2f} s ({stages})",
         ]
         tried = [("grasp", a) for a in result.attempts]
+        if result.more_grasps:
+            print(f"none of the top grasps planned: the next {len(result.more_grasps)} ranked")
+        tried += [("grasp", replace(a, index=a.index + len(result.attempts)))
+                  for a in result.more_attempts]  # fmt: skip
         if result.fallback_grasps:
             print(
                 "no grasp on the completed shape planned: "

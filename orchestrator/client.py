@@ -53,6 +53,9 @@ class PickResult:
     # completion on and no grasp of the plan planned: grasps on the observed points, tried next
     fallback_grasps: list[Grasp] = field(default_factory=list)
     fallback_attempts: list[Attempt] = field(default_factory=list)
+    # none of the plan's top K planned: the next ranked grasps of the same shape, tried next
+    more_grasps: list[Grasp] = field(default_factory=list)
+    more_attempts: list[Attempt] = field(default_factory=list)
 
 
 def plan_from_pb(r: pb.PlanResponse) -> Plan:
@@ -146,6 +149,10 @@ class Client:
                 for i, g in enumerate(r.fallback_grasps)
             ],
             fallback_attempts=attempts(r.fallback_attempts),
+            more_grasps=[
+                convert.from_grasp(g, f"more_grasps[{i}]") for i, g in enumerate(r.more_grasps)
+            ],
+            more_attempts=attempts(r.more_attempts),
         )
 
     def close(self) -> None:

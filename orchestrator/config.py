@@ -55,6 +55,13 @@ class OrchestratorConfig(BaseModel):
     cone_deg: float = Field(40.0, gt=0, le=180)
     num_grasps: int = Field(64, ge=1, le=1000, description="grasps asked of the grasp service")
     scene_points: int = Field(4096, ge=0, description="scene points sent for collision checks")
+    pick_more: int = Field(
+        5,
+        ge=0,
+        le=100,
+        description="Pick: when none of the top K grasps plans, up to this many next-ranked grasps "
+        "of the same shape are tried (0: none; PickRequest.no_fallback turns it off)",
+    )
     pick_fallback: bool = Field(
         True,
         description="Pick with completion: when no grasp on the completed shape plans (or there "

@@ -227,8 +227,10 @@ class Pipeline:
         request: orchestrator_pb2.PlanRequest,
         deadline: float,
         is_cancelled: Callable[[], bool] | None,
-    ) -> tuple[orchestrator_pb2.PlanResponse, RGBDFrame, np.ndarray]:
-        """``plan``, and the decoded frame and target mask it worked on."""
+        more: int = 0,
+    ) -> tuple[orchestrator_pb2.PlanResponse, RGBDFrame, np.ndarray, list[types_pb2.Grasp]]:
+        """``plan``, the decoded frame and target mask it worked on, and the ``more`` grasps
+        ranked after the plan's top K."""
         t0 = time.monotonic()
         timings: dict[str, float] = {}
         opts = request.options
@@ -273,8 +275,8 @@ class Pipeline:
             timings["complete"] = time.monotonic() - t
             resp.completed.CopyFrom(done.mesh)
             surface = done.surface
-        grasps, inside = self._ranked_grasps(
-            frame, mask, surface, table, opts, deadline, is_cancelled, timings
+        grasps, inside, after = self._ranked_grasps(
+            frame, mask, surface, table, opts, deadline, is_cancelled, timings, more
         )
         resp.grasps.extend(grasps)
         resp.in_cone.extend(inside)
@@ -283,7 +285,7 @@ class Pipeline:
         self.metrics.pipeline.labels("PlanGrasps", "on" if completion else "off").observe(
             timings["total"]
         )
-        return resp, frame, mask
+        return resp, frame, mask, after
 
     def _ranked_grasps(
         self,
@@ -295,10 +297,11 @@ class Pipeline:
         deadline: float,
         is_cancelled: Callable[[], bool] | None,
         timings: dict[str, float],
-    ) -> tuple[list[types_pb2.Grasp], list[bool]]:
+        more: int = 0,
+    ) -> tuple[list[types_pb2.Grasp], list[bool], list[types_pb2.Grasp]]:
         """Grasps on ``surface`` (the scene outside ``mask`` as obstacles), ranked: the top K,
-        those in the cone around vertical first (``opts`` or the config); and which are in the
-        cone."""
+        those in the cone around vertical first (``opts`` or the config); which are in the
+        cone; and the ``more`` grasps ranked after them."""
         k = opts.top_k or self.config.top_k
         cone = opts.cone_deg or self.config.cone_deg
         t = time.monotonic()
@@ -318,10 +321,15 @@ class Pipeline:
         grasps = [
             convert.from_grasp(g, f"grasp.grasps[{i}]") for i, g in enumerate(generated.grasps)
         ]
-        ranked = rank_grasps(grasps, k, cone)
-        inside = in_cone(np.array([g.approach for g in ranked]).reshape(-1, 3), cone)
+        ranked = rank_grasps(grasps, k + more, cone)
+        top, after = ranked[:k], ranked[k:]
+        inside = in_cone(np.array([g.approach for g in top]).reshape(-1, 3), cone)
         timings["rank"] = time.monotonic() - t
-        return [convert.to_grasp(g) for g in ranked], [bool(x) for x in inside]
+        return (
+            [convert.to_grasp(g) for g in top],
+            [bool(x) for x in inside],
+            [convert.to_grasp(g) for g in after],
+        )
 
     # ---------------------------------------------------------------- pick
 
@@ -346,8 +354,10 @@ class Pipeline:
         deadline: float,
         is_cancelled: Callable[[], bool] | None = None,
     ) -> orchestrator_pb2.PickResponse:
-        """Capture from the executor, plan, execute the ranked grasps until one plans (with
-        completion, if none does: the ranked grasps on the observed points, ``pick_fallback``)."""
+        """Capture from the executor, plan, execute the ranked grasps until one plans; if none
+        does, the next ``pick_more`` ranked grasps of the same shape, then (with completion,
+        ``pick_fallback``) the ranked grasps on the observed points. ``no_fallback``: the top K
+        only (the paper's protocol)."""
         t0 = time.monotonic()
         stub = self.executor()
         address = self.config.executor
@@ -358,7 +368,8 @@ class Pipeline:
         except grpc.RpcError as e:
             raise _downstream("executor", address, e) from e
         t_capture = time.monotonic() - t0
-        plan, frame, mask = self._plan(
+        more = 0 if request.no_fallback else self.config.pick_more
+        plan, frame, mask, after = self._plan(
             orchestrator_pb2.PlanRequest(
                 frame=cap.frame,
                 prompt=request.prompt,
@@ -367,12 +378,19 @@ class Pipeline:
             ),
             deadline,
             is_cancelled,
+            more,
         )
         out = orchestrator_pb2.PickResponse(plan=plan)
         t = time.monotonic()
         ex = self._execute(stub, plan.grasps, request, deadline) if plan.grasps else None
         if ex is not None:
             out.attempts.extend(ex.attempts)
+            out.success = ex.success
+        if after and ex is not None and ex.executed_index < 0:
+            # none of the top K planned, nothing moved: the next ranked grasps of this shape
+            out.more_grasps.extend(after)
+            ex = self._execute(stub, after, request, deadline)
+            out.more_attempts.extend(ex.attempts)
             out.success = ex.success
         completion = request.options.completion != orchestrator_pb2.COMPLETION_OFF
         if (
@@ -383,7 +401,7 @@ class Pipeline:
         ):
             # nothing on the completed shape planned, the scene is as captured: grasps on the
             # observed points, as with completion off
-            grasps, _ = self._ranked_grasps(
+            grasps, _, _ = self._ranked_grasps(
                 frame,
                 mask,
                 plan.partial,

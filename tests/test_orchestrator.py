@@ -119,41 +119,65 @@ def test_pick_end_to_end(stack):
     assert next(o for o in scene.objects if o.id == held).category == "apple"
 
 
-def test_pick_falls_back_to_the_observed_points_only_when_nothing_moved(stack):
-    """A scene where (at this commit's checkpoints and grasp scorer) no grasp on the completed
-    apple planned: the grasps on the observed points are tried next. Whatever the models give,
-    the fallback runs exactly when no grasp of the plan was executed, and never when the
-    request turns it off. (The scene depends on the models: after retraining, pick one where
-    bench pick reports ``fallback_grasps`` > 0 and nothing executed.)"""
+TRIED = (epb.OUTCOME_COLLISION, epb.OUTCOME_GRASP_FAILED, epb.OUTCOME_SUCCESS)
+
+
+def _executed(attempts) -> bool:
+    return any(a.outcome in TRIED for a in attempts)
+
+
+def _check_chain(r, no_fallback: bool) -> str:
+    """The Pick chain's invariants; returns which stage executed a grasp (or "none")."""
+    if no_fallback:  # the paper's protocol: the top K only
+        assert not r.more_grasps and not r.fallback_grasps
+        return "top" if _executed(r.attempts) else "none"
+    if _executed(r.attempts):
+        assert not r.more_grasps and not r.fallback_grasps
+        return "top"
+    assert len(r.more_attempts) == len(r.more_grasps) <= 5
+    if _executed(r.more_attempts):
+        assert not r.fallback_grasps
+        assert r.success == any(a.outcome == epb.OUTCOME_SUCCESS for a in r.more_attempts)
+        return "more"
+    assert r.fallback_grasps, "the observed points gave no grasp to fall back on"
+    assert len(r.fallback_attempts) == len(r.fallback_grasps)
+    assert r.success == any(a.outcome == epb.OUTCOME_SUCCESS for a in r.fallback_attempts)
+    return "fallback" if _executed(r.fallback_attempts) else "none"
+
+
+def test_pick_tries_more_grasps_then_the_observed_points_only_when_nothing_moved(stack):
+    """When none of the top K grasps plans, the next ranked grasps of the completed shape are
+    tried, then the grasps on the observed points; each only when nothing was executed before,
+    and neither when the request asks for the paper's protocol (``no_fallback``). Scenes (at
+    this commit's checkpoints and scorer): apple 1300001 at hard clutter, where the top 5 do
+    not plan and a next one does; hammer 1305002 (layout B), whose completed shape gives only
+    2 grasps, neither of which plans. They depend on the models: after retraining, pick others
+    from bench pick's trials (``more_grasps`` > 0, ``fallback_grasps`` > 0)."""
     _, ex, orch, _ = stack
-    reset = epb.ResetRequest(
-        seed=1300001,
-        layout="random",
-        clutter=epb.CLUTTER_HARD,
-        target_category="apple",
-        depth_noise=True,
+    used = {}
+    cases = [
+        ("apple", epb.ResetRequest(seed=1300001, layout="random", clutter=epb.CLUTTER_HARD,
+                                   target_category="apple", depth_noise=True), "green apple"),
+        ("hammer", epb.ResetRequest(seed=1305002, layout="B", clutter=epb.CLUTTER_NORMAL,
+                                    depth_noise=True), "green claw hammer"),
+    ]  # fmt: skip
+    for name, reset, prompt in cases:
+        for no_fallback in (False, True) if name == "apple" else (False,):
+            ex.Reset(reset, timeout=120)
+            r = orch.Pick(
+                opb.PickRequest(
+                    prompt=prompt,
+                    options=opb.PlanOptions(seed=reset.seed),
+                    no_fallback=no_fallback,
+                ),
+                timeout=300,
+            )
+            stage = _check_chain(r, no_fallback)
+            if not no_fallback:
+                used[name] = stage
+    assert used == {"apple": "more", "hammer": "fallback"}, (
+        f"the scenes no longer exercise the chain ({used}): pick others for this test"
     )
-    tried = (epb.OUTCOME_COLLISION, epb.OUTCOME_GRASP_FAILED, epb.OUTCOME_SUCCESS)
-    for no_fallback in (False, True):
-        ex.Reset(reset, timeout=120)
-        r = orch.Pick(
-            opb.PickRequest(
-                prompt="green apple",
-                options=opb.PlanOptions(seed=1300001),
-                no_fallback=no_fallback,
-            ),
-            timeout=300,
-        )
-        executed = any(a.outcome in tried for a in r.attempts)
-        if no_fallback or executed:
-            assert not r.fallback_grasps and not r.fallback_attempts
-        else:
-            assert r.fallback_grasps, "the observed apple gave no grasp to fall back on"
-            assert len(r.fallback_attempts) == len(r.fallback_grasps)
-            assert r.success == any(a.outcome == epb.OUTCOME_SUCCESS for a in r.fallback_attempts)
-        if not no_fallback:
-            fell_back = not executed
-    assert fell_back, "the scene no longer needs the fallback: pick another for this test"
 
 
 def test_bad_input_and_deadlines(stack):

@@ -81,17 +81,21 @@ class PickRequest(_message.Message):
     def __init__(self, prompt: _Optional[str] = ..., category: _Optional[str] = ..., options: _Optional[_Union[PlanOptions, _Mapping]] = ..., keep_object: _Optional[bool] = ..., no_fallback: _Optional[bool] = ...) -> None: ...
 
 class PickResponse(_message.Message):
-    __slots__ = ("plan", "attempts", "success", "timings", "fallback_grasps", "fallback_attempts")
+    __slots__ = ("plan", "attempts", "success", "timings", "fallback_grasps", "fallback_attempts", "more_grasps", "more_attempts")
     PLAN_FIELD_NUMBER: _ClassVar[int]
     ATTEMPTS_FIELD_NUMBER: _ClassVar[int]
     SUCCESS_FIELD_NUMBER: _ClassVar[int]
     TIMINGS_FIELD_NUMBER: _ClassVar[int]
     FALLBACK_GRASPS_FIELD_NUMBER: _ClassVar[int]
     FALLBACK_ATTEMPTS_FIELD_NUMBER: _ClassVar[int]
+    MORE_GRASPS_FIELD_NUMBER: _ClassVar[int]
+    MORE_ATTEMPTS_FIELD_NUMBER: _ClassVar[int]
     plan: PlanResponse
     attempts: _containers.RepeatedCompositeFieldContainer[_executor_pb2.Attempt]
     success: bool
     timings: _types_pb2.Timings
     fallback_grasps: _containers.RepeatedCompositeFieldContainer[_types_pb2.Grasp]
     fallback_attempts: _containers.RepeatedCompositeFieldContainer[_executor_pb2.Attempt]
-    def __init__(self, plan: _Optional[_Union[PlanResponse, _Mapping]] = ..., attempts: _Optional[_Iterable[_Union[_executor_pb2.Attempt, _Mapping]]] = ..., success: _Optional[bool] = ..., timings: _Optional[_Union[_types_pb2.Timings, _Mapping]] = ..., fallback_grasps: _Optional[_Iterable[_Union[_types_pb2.Grasp, _Mapping]]] = ..., fallback_attempts: _Optional[_Iterable[_Union[_executor_pb2.Attempt, _Mapping]]] = ...) -> None: ...
+    more_grasps: _containers.RepeatedCompositeFieldContainer[_types_pb2.Grasp]
+    more_attempts: _containers.RepeatedCompositeFieldContainer[_executor_pb2.Attempt]
+    def __init__(self, plan: _Optional[_Union[PlanResponse, _Mapping]] = ..., attempts: _Optional[_Iterable[_Union[_executor_pb2.Attempt, _Mapping]]] = ..., success: _Optional[bool] = ..., timings: _Optional[_Union[_types_pb2.Timings, _Mapping]] = ..., fallback_grasps: _Optional[_Iterable[_Union[_types_pb2.Grasp, _Mapping]]] = ..., fallback_attempts: _Optional[_Iterable[_Union[_executor_pb2.Attempt, _Mapping]]] = ..., more_grasps: _Optional[_Iterable[_Union[_types_pb2.Grasp, _Mapping]]] = ..., more_attempts: _Optional[_Iterable[_Union[_executor_pb2.Attempt, _Mapping]]] = ...) -> None: ...
