@@ -47,6 +47,13 @@ class CompleteConfig(BaseModel):
     refine_steps: int = Field(
         InferenceConfig.refine_steps, ge=0, le=200, description="test-time refinement steps"
     )
+    thin_ratio: float = Field(
+        InferenceConfig.thin_ratio,
+        ge=0,
+        le=10,
+        description="a shape no deeper inside than this many cells of the default grid is meshed "
+        "one level finer (a bowl's thin wall; 0: never)",
+    )
     sdf_precision: Literal["auto", "float32", "bfloat16"] = Field(
         InferenceConfig.sdf_precision,
         description="decoder precision for ranking and meshing (auto: bfloat16 where the CPU "
@@ -71,6 +78,7 @@ def start(config: CompleteConfig, *, block_until_ready: bool = False) -> Service
             ddim_steps=config.ddim_steps,
             resolution=config.resolution,
             refine_steps=config.refine_steps,
+            thin_ratio=config.thin_ratio,
             sdf_precision=config.sdf_precision,
         ),
     )
@@ -111,6 +119,9 @@ def parse_config(argv: list[str] | None = None) -> CompleteConfig:
     parser.add_argument("--resolution", type=int, help="default marching-cubes grid")
     parser.add_argument("--refine-steps", type=int, help="test-time refinement steps (default 10)")
     parser.add_argument(
+        "--thin-ratio", type=float, help="finer grid for thin-walled shapes (default 0.6; 0: off)"
+    )
+    parser.add_argument(
         "--sdf-precision", choices=["auto", "float32", "bfloat16"], help="decoder precision"
     )
     parser.add_argument("--threads", type=int, help="torch intra-op threads")
@@ -129,6 +140,7 @@ def parse_config(argv: list[str] | None = None) -> CompleteConfig:
         ("ddim_steps", args.ddim_steps),
         ("resolution", args.resolution),
         ("refine_steps", args.refine_steps),
+        ("thin_ratio", args.thin_ratio),
         ("sdf_precision", args.sdf_precision),
         ("torch_threads", args.threads),
     ):
