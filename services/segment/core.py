@@ -124,7 +124,13 @@ class Segmenter:
             ``SegmentBackend`` interface).
         grounder: prompt parser and scorer (default ``Grounder()``).
         min_score: instances scoring below this are not returned; a prompt with none left gets a
-            NOT_FOUND-style ``error`` naming the best candidate's score.
+            NOT_FOUND-style ``error`` naming the best candidate's score. Chosen from the
+            grounder's scores on 90 executor scenes (seeds 2,000,000+, normal / hard clutter;
+            session 6): every object's prompt (434) found at 0.05 in 99.3 % (0.954 the right
+            object), 11.6 % of 5,726 prompts for absent colour / category pairs accepted; at
+            0.02: 99.5 % / 19.5 %; with the category probability tempered (``w_category`` 0.5,
+            what would rescue half-hidden objects the shape classifier doubts): 99.5 % found
+            but 44.6 % of absent prompts accepted. ``bench segment`` reports the rejection.
     """
 
     def __init__(
