@@ -12,6 +12,7 @@ BENCHMARKS = {
     "complete": "benchmarks.complete",
     "pick": "benchmarks.pick",
     "load": "benchmarks.load",
+    "diversity": "benchmarks.diversity",
 }
 
 
