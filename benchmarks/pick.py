@@ -327,6 +327,7 @@ def summarise(rows: list[dict], settings: dict) -> tuple[dict, str]:
         "trials": rows,
     }
     fb, mu = data["fallback_used"], data["more_used"]
+    flags = " --no-fallback" if str(settings.get("fallback", "")).startswith("off") else ""
     table = md_table(
         [{"category": c, **per_cat[c]} for c in categories] + [{"category": "**mean**", **success}],
         ["category", "completion", "no_completion"],
@@ -349,7 +350,7 @@ one), {mu["off"]["trials"]} without ({mu["off"]["successes"]} succeeded).
 Fallback ({settings.get("fallback", "on")}): grasps on the observed points tried in
 {fb["trials"]} trials with completion, {fb["successes"]} of them succeeded.
 
-Command: `python -m benchmarks pick --trials-per-category {trials_per_category}`
+Command: `python -m benchmarks pick --trials-per-category {trials_per_category}{flags}`
 """
     return data, md
 
