@@ -31,29 +31,16 @@ from scgrasp.objects import CATEGORIES
 VIEW_SEED = 1_000_000
 
 
-def view(category: str, k: int):
-    """(world points, camera_to_world) of held-out view k of the category (test split)."""
-    from services.complete import data
-
-    src = data.shape_source(category, None, "test")
-    shape = src(k, np.random.default_rng([VIEW_SEED, k, 0]))
-    rng = np.random.default_rng([VIEW_SEED, k, 1])
-    cfg = data.DataConfig()
-    poses = data.resting_poses(shape.mesh, cfg.drops, rng, cfg.cluster_angle_deg)
-    v = data.simulate_view(shape, poses, cfg, data.Cube.for_category(category), rng)
-    m = v.world_from_canonical
-    return v.partial_points.astype(float) @ m[:3, :3].T + m[:3, 3], v.world_from_camera
-
-
 def measure(completer, views: int, hypotheses: int) -> dict:
     import torch
 
+    from services.complete import data
     from services.complete.inference import Observation, multilevel_sdf_grids
 
     d = completer.model.diffusion
     stds, disagree, spread = [], [], []
     for k in range(views):
-        pts, cam = view(completer.category, k)
+        pts, cam, _ = data.held_out_view(completer.category, k, VIEW_SEED)
         items = [completer._prepare(Observation(pts, cam, seed=k, num_hypotheses=hypotheses))]
         with torch.inference_mode():
             planes, g, z = completer._hypotheses(items)

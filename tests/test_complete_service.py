@@ -210,17 +210,7 @@ def test_request_level_errors_and_still_serving(random_server):
 def fixed_view(category: str) -> tuple[np.ndarray, np.ndarray, trimesh.Trimesh]:
     """(world points (N, 3), camera_to_world (4, 4), world ground-truth mesh) of the fixed
     held-out view, made with the data pipeline (test split, ``VIEW_SEED``)."""
-    src = data.shape_source(category, None, "test")
-    shape = src(0, np.random.default_rng([VIEW_SEED, 0, 0]))
-    rng = np.random.default_rng([VIEW_SEED, 0, 1])
-    cfg = data.DataConfig()
-    poses = data.resting_poses(shape.mesh, cfg.drops, rng, cfg.cluster_angle_deg)
-    v = data.simulate_view(shape, poses, cfg, data.Cube.for_category(category), rng)
-    m = v.world_from_canonical
-    pts = v.partial_points.astype(float) @ m[:3, :3].T + m[:3, 3]
-    gt = shape.mesh.copy()
-    gt.apply_transform(v.world_from_object)
-    return pts, v.world_from_camera, gt
+    return data.held_out_view(category, 0, VIEW_SEED)
 
 
 @pytest.fixture(scope="module")

@@ -684,6 +684,23 @@ def simulate_view(
 # --------------------------------------------------------------------------- one shape
 
 
+def held_out_view(
+    category: str, k: int = 0, seed: int = 1_000_000
+) -> tuple[np.ndarray, np.ndarray, trimesh.Trimesh]:
+    """View ``k`` of test-split shape ``k`` made by this pipeline (rng ``[seed, k, ...]``):
+    (world points (N, 3), camera_to_world (4, 4), the world ground-truth mesh). The checkpoint
+    test's fixed view is ``k = 0``; ``bench diversity`` uses several."""
+    shape = shape_source(category, None, "test")(k, np.random.default_rng([seed, k, 0]))
+    rng = np.random.default_rng([seed, k, 1])
+    cfg = DataConfig()
+    poses = resting_poses(shape.mesh, cfg.drops, rng, cfg.cluster_angle_deg)
+    v = simulate_view(shape, poses, cfg, Cube.for_category(category), rng)
+    m = v.world_from_canonical
+    gt = shape.mesh.copy()
+    gt.apply_transform(v.world_from_object)
+    return v.partial_points.astype(float) @ m[:3, :3].T + m[:3, 3], v.world_from_camera, gt
+
+
 def build_shape(
     shape: Shape, views: int, cfg: DataConfig, cube: Cube, rng: np.random.Generator
 ) -> tuple[dict[str, np.ndarray], dict]:
