@@ -218,7 +218,8 @@ def main(argv: list[str] | None = None) -> int:
         "categories": categories,
         "more": "off (--no-fallback)"
         if args.no_fallback
-        else "the next 5 ranked grasps of the same shape (orchestrator pick_more)",
+        else "the next ranked grasps of the same shape (the orchestrator's pick_more, 5 by "
+        "default)",
         "fallback": "off (--no-fallback)"
         if args.no_fallback
         else "with completion, when no grasp on the completed shape plans: the ranked grasps "
