@@ -12,6 +12,7 @@ import trimesh
 from services.complete import data as D
 from services.complete.model import (
     CompletionModel,
+    LatentDiffusion,
     ModelConfig,
     load_checkpoint,
     save_checkpoint,
@@ -158,3 +159,54 @@ def test_checkpoint_round_trip(tmp_path):
     assert grid.shape == (9, 9, 9) and spacing == pytest.approx(0.2 / 8)
     planes, _, score = loaded.complete(pts, hypotheses=3, steps=3)
     assert planes.shape[:2] == (1, 3) and torch.all(score[:, :-1] <= score[:, 1:])
+
+
+def test_v_prediction_gives_back_x0():
+    """With the true v as the network's output, ``predict_x0`` is x0 at every noise level."""
+    diff = LatentDiffusion(ModelConfig(latent_dim=32, latent_tokens=4, diff_prediction="v"))
+    g = torch.Generator().manual_seed(0)
+    x0, eps = torch.randn(5, 32, generator=g), torch.randn(5, 32, generator=g)
+    t = torch.tensor([0, 10, 500, 900, 999])
+    ab = diff.alpha_bar[t][:, None]
+    x_t = ab.sqrt() * x0 + (1 - ab).sqrt() * eps
+    diff.forward = lambda x, tt, cond: ab.sqrt() * eps - (1 - ab).sqrt() * x0
+    torch.testing.assert_close(diff.predict_x0(x_t, t, None), x0, atol=1e-4, rtol=1e-4)
+    with pytest.raises(ValueError, match="diff_prediction"):
+        LatentDiffusion(ModelConfig(diff_prediction="eps"))
+
+
+def test_reset_diffusion_keeps_the_sdf_and_vae_stages(dataset, tmp_path):
+    out, _ = dataset
+    common = dict(
+        category="box",
+        data=str(out),
+        out=str(tmp_path / "box.pt"),
+        threads=1,
+        batch=4,
+        input_points=256,
+        queries=512,
+        warmup_steps=5,
+        max_steps=4,
+        eval_every_s=1e9,
+        chamfer_views=0,
+    )
+    Trainer(TrainConfig(**common, stage="all", model=_tiny_model_cfg())).run()
+    before, meta = load_checkpoint(tmp_path / "box.pt")
+    assert before.cfg.diff_prediction == "x0" and meta["stages_done"] == ["sdf", "vae", "diffusion"]
+    with pytest.raises(ValueError, match="plane_res"):
+        Trainer(
+            TrainConfig(**common, stage="diffusion", reset_diffusion=True, model={"plane_res": 8})
+        )
+    cfg = TrainConfig(
+        **common, stage="diffusion", reset_diffusion=True, model={"diff_prediction": "v"}
+    )
+    summary = Trainer(cfg).run()
+    assert summary["diffusion"]["steps"] == 4
+    after, meta = load_checkpoint(tmp_path / "box.pt")
+    assert after.cfg.diff_prediction == "v" and meta["diffusion_reset"] == {"diff_prediction": "v"}
+    assert meta["steps"]["diffusion"] == 4
+    b, a = before.state_dict(), after.state_dict()
+    for k in b:
+        if not k.startswith("diffusion."):
+            torch.testing.assert_close(a[k], b[k], msg=k)
+    assert not torch.equal(a["diffusion.out.weight"], b["diffusion.out.weight"])

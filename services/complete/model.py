@@ -12,10 +12,10 @@ Three stages, as in Diffusion-SDF (Chou et al.), all in the *canonical frame* of
    (negative inside).
 2. ``TriplaneVAE``: triplane + global code -> ``latent_dim`` Gaussian latent -> triplane + global
    code (KL weight ~1e-5), so a latent vector can be sampled.
-3. ``LatentDiffusion``: a transformer denoiser over the latent (split into tokens) predicting x0,
-   cosine schedule over ``timesteps`` steps, conditioned on the *partial* cloud through a
-   PointNet-ish local encoder by cross-attention; DDIM sampling (``ddim_steps``, eta 0) gives
-   several hypotheses in one batch.
+3. ``LatentDiffusion``: a transformer denoiser over the latent (split into tokens) predicting x0
+   or v (``diff_prediction``), cosine schedule over ``timesteps`` steps, conditioned on the
+   *partial* cloud through a PointNet-ish local encoder by cross-attention; DDIM sampling
+   (``ddim_steps``, eta 0) gives several hypotheses in one batch.
 
 ``CompletionModel`` holds all parts; ``save_checkpoint`` / ``load_checkpoint`` write one file that
 ``torch.load(path, weights_only=True)`` reads (tensors, dicts, lists, strings, numbers only).
@@ -75,6 +75,12 @@ class ModelConfig:
     cond_points: int = 512
     timesteps: int = 1000
     ddim_steps: int = 15
+    # what the denoiser outputs: "x0" (the clean latent; checkpoints before session 7) or "v"
+    # (sqrt(ab) eps - sqrt(1 - ab) x0, Salimans & Ho). The x0 loss weighs an error at noise
+    # level t by 1/SNR(t) in epsilon terms, so the low- and mid-noise steps, where one sample's
+    # shape departs from the conditional mean, count for little; v weighs them (1 + SNR) times
+    # more (see bench diversity)
+    diff_prediction: str = "x0"
 
     def to_dict(self) -> dict:
         """JSON / weights_only-safe dict (tuples become lists)."""
@@ -407,7 +413,8 @@ def cosine_alpha_bar(timesteps: int, s: float = 0.008) -> torch.Tensor:
 
 
 class LatentDiffusion(nn.Module):
-    """x0-predicting denoiser over the (standardised) VAE latent, conditioned on a partial cloud.
+    """Denoiser over the (standardised) VAE latent, conditioned on a partial cloud; it predicts
+    x0 or v (``cfg.diff_prediction``), ``predict_x0`` gives x0 either way.
 
     Buffers ``latent_mean`` (latent_dim,) and ``latent_std`` (a scalar in a (1,) tensor)
     standardise latents: x0 = (z - mean) / std (set at the start of stage 3).
@@ -418,6 +425,8 @@ class LatentDiffusion(nn.Module):
         self.cfg = cfg
         w, nt = cfg.diff_width, cfg.latent_tokens
         assert cfg.latent_dim % nt == 0, "latent_dim must be a multiple of latent_tokens"
+        if cfg.diff_prediction not in ("x0", "v"):
+            raise ValueError(f"diff_prediction must be 'x0' or 'v', not {cfg.diff_prediction!r}")
         self.tok = cfg.latent_dim // nt
         self.cond = PartialEncoder(cfg)
         self.inp = nn.Linear(self.tok, w)
@@ -440,7 +449,8 @@ class LatentDiffusion(nn.Module):
         return self.temb(torch.cat([torch.sin(a), torch.cos(a)], -1))
 
     def forward(self, x_t: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        """Predict standardised x0 (B, latent_dim) from x_t (B, latent_dim), t (B,), tokens."""
+        """The network's output (B, latent_dim), x0 or v (standardised), from x_t (B,
+        latent_dim), t (B,) and condition tokens."""
         b = x_t.shape[0]
         h = self.inp(x_t.view(b, -1, self.tok)) + self.pos
         te = self.time_embedding(t)
@@ -448,13 +458,24 @@ class LatentDiffusion(nn.Module):
             h = blk(h, te, cond)
         return self.out(self.norm(h)).reshape(b, -1)
 
+    def predict_x0(self, x_t: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        """Standardised x0 (B, latent_dim) from x_t, t (B,) and condition tokens."""
+        out = self(x_t, t, cond)
+        if self.cfg.diff_prediction == "x0":
+            return out
+        ab = self.alpha_bar[t][:, None]
+        return ab.sqrt() * x_t - (1 - ab).sqrt() * out
+
     def loss(self, z0: torch.Tensor, partial: torch.Tensor) -> torch.Tensor:
-        """MSE on x0 for raw latents z0 (B, D) and normalised partial clouds (B, N, 3)."""
+        """MSE on the prediction target (x0 or v) for raw latents z0 (B, D) and normalised
+        partial clouds (B, N, 3)."""
         x0 = (z0 - self.latent_mean) / self.latent_std
         t = torch.randint(0, self.cfg.timesteps, (x0.shape[0],), device=x0.device)
         ab = self.alpha_bar[t][:, None]
-        x_t = ab.sqrt() * x0 + (1 - ab).sqrt() * torch.randn_like(x0)
-        return F.mse_loss(self(x_t, t, self.cond(partial)), x0)
+        eps = torch.randn_like(x0)
+        x_t = ab.sqrt() * x0 + (1 - ab).sqrt() * eps
+        target = x0 if self.cfg.diff_prediction == "x0" else ab.sqrt() * eps - (1 - ab).sqrt() * x0
+        return F.mse_loss(self(x_t, t, self.cond(partial)), target)
 
     @torch.no_grad()
     def sample(
@@ -481,7 +502,7 @@ class LatentDiffusion(nn.Module):
         ts = torch.linspace(self.cfg.timesteps - 1, 0, steps).round().long().tolist()
         for i, t in enumerate(ts):
             ab = self.alpha_bar[t]
-            x0 = self(x, torch.full((x.shape[0],), t, dtype=torch.long), cond)
+            x0 = self.predict_x0(x, torch.full((x.shape[0],), t, dtype=torch.long), cond)
             if i + 1 == len(ts):
                 x = x0
                 break

@@ -27,7 +27,7 @@ import logging
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +36,7 @@ import torch
 from services.complete.data import ViewSet, load_views
 from services.complete.model import (
     CompletionModel,
+    LatentDiffusion,
     ModelConfig,
     chamfer_mm,
     extract_surface,
@@ -49,6 +50,20 @@ from services.complete.model import (
 log = logging.getLogger(__name__)
 
 STAGES = ("sdf", "vae", "diffusion")
+# ModelConfig fields only the diffusion stage reads (what --reset-diffusion may change)
+DIFFUSION_FIELDS = {
+    "latent_tokens",
+    "diff_width",
+    "diff_depth",
+    "diff_heads",
+    "cond_dim",
+    "cond_tokens",
+    "cond_knn",
+    "cond_points",
+    "timesteps",
+    "ddim_steps",
+    "diff_prediction",
+}
 CSV_FIELDS = ("stage", "step", "elapsed_s", "kind", "loss", "sdf_l1_mm", "kl", "lr")
 
 
@@ -82,6 +97,9 @@ class TrainConfig:
     max_steps: int = 0  # per stage; 0 = until the time budget ends (tests use a few dozen)
     seed: int = 0
     fresh: bool = False
+    # a new diffusion stage (fresh weights, ``model``'s diffusion overrides, e.g. diff_prediction)
+    # on an existing checkpoint's SDF and VAE stages
+    reset_diffusion: bool = False
     chamfer_views: int = 8
     model: dict = field(default_factory=dict)  # ModelConfig overrides
 
@@ -319,6 +337,8 @@ class Trainer:
             self.model, meta = load_checkpoint(self.out)
             self.meta = meta
             log.info("resuming from %s (stages done: %s)", self.out, meta.get("stages_done"))
+            if cfg.reset_diffusion:
+                self._reset_diffusion()
         else:
             mcfg = ModelConfig(
                 category=cfg.category,
@@ -330,7 +350,7 @@ class Trainer:
             self.meta = {"stages_done": [], "steps": {}, "seconds": {}}
         self.state = (
             torch.load(self.state_path, weights_only=True)
-            if self.state_path.exists() and not cfg.fresh
+            if self.state_path.exists() and not (cfg.fresh or cfg.reset_diffusion)
             else {}
         )
         if cfg.fresh or not self.csv_path.exists():
@@ -338,6 +358,24 @@ class Trainer:
             with self.csv_path.open("w", newline="") as f:
                 csv.writer(f).writerow(CSV_FIELDS)
         torch.manual_seed(cfg.seed)
+
+    def _reset_diffusion(self) -> None:
+        """Replace the diffusion stage by fresh weights built from the checkpoint's config with
+        ``TrainConfig.model``'s overrides (only the stage-3 fields may change); its optimizer
+        state, progress, steps and seconds go with it."""
+        cfg, m = self.cfg, self.model
+        allowed = {f.name for f in fields(ModelConfig)} & DIFFUSION_FIELDS
+        bad = sorted(set(cfg.model) - allowed)
+        if bad:
+            raise ValueError(f"--reset-diffusion may only change diffusion fields, not {bad}")
+        m.cfg = ModelConfig.from_dict({**m.cfg.to_dict(), **cfg.model})
+        m.diffusion = LatentDiffusion(m.cfg)
+        for k in ("steps", "seconds", "val_sdf_l1_mm", "chamfer_mm"):
+            self.meta.get(k, {}).pop("diffusion", None)
+        self.meta["stages_done"] = [s for s in self.meta.get("stages_done", []) if s != "diffusion"]
+        self.meta["diffusion_reset"] = dict(cfg.model)
+        self.state = {}
+        log.info("diffusion stage reset (%s)", json.dumps(cfg.model))
 
     def _row(self, **kw) -> None:
         with self.csv_path.open("a", newline="") as f:
@@ -602,6 +640,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", default="{}", help="JSON ModelConfig overrides (new runs)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint/state")
+    ap.add_argument(
+        "--reset-diffusion",
+        action="store_true",
+        help="new diffusion weights on the checkpoint's SDF/VAE (--model: diffusion fields)",
+    )
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", stream=sys.stdout)
     tune_malloc()
@@ -622,6 +665,7 @@ def main(argv: list[str] | None = None) -> int:
         model=json.loads(a.model),
         seed=a.seed,
         fresh=a.fresh,
+        reset_diffusion=a.reset_diffusion,
     )
     summary = Trainer(cfg).run()
     log.info("summary: %s", json.dumps(summary))
