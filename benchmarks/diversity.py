@@ -1,6 +1,7 @@
 """bench diversity: how different the completion hypotheses of one observation are.
 
     python -m benchmarks diversity [--views 5] [--hypotheses 16] [--categories ...]
+        [--checkpoints DIR] [--out DIR]
 
 The complete service draws several hypotheses per observation (DDIM from different start noise)
 and keeps the one that agrees best with the observation; that ranking can only help when the
@@ -22,10 +23,11 @@ from __future__ import annotations
 
 import argparse
 import logging
+from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import md_table, write_results
+from benchmarks.common import RESULTS, md_table, write_results
 from scgrasp.objects import CATEGORIES
 
 VIEW_SEED = 1_000_000
@@ -64,6 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--views", type=int, default=5)
     ap.add_argument("--hypotheses", type=int, default=16)
     ap.add_argument("--categories", default=",".join(CATEGORIES))
+    ap.add_argument("--checkpoints", default=None, help="<category>.pt folder (default: committed)")
+    ap.add_argument("--out", default=str(RESULTS))
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     import torch
@@ -71,13 +75,19 @@ def main(argv: list[str] | None = None) -> int:
     from services.complete.registry import DEFAULT_CHECKPOINTS, ModelRegistry
 
     torch.set_num_threads(1)
-    registry = ModelRegistry(DEFAULT_CHECKPOINTS)
+    checkpoints = a.checkpoints or str(DEFAULT_CHECKPOINTS)
+    registry = ModelRegistry(checkpoints)
     per = {}
     for cat in [c for c in a.categories.split(",") if c]:
         per[cat] = measure(registry.get(cat), a.views, a.hypotheses)
         print(cat, per[cat], flush=True)
     data = {
-        "settings": {"views": a.views, "hypotheses": a.hypotheses, "view_seed": VIEW_SEED},
+        "settings": {
+            "views": a.views,
+            "hypotheses": a.hypotheses,
+            "view_seed": VIEW_SEED,
+            "checkpoints": checkpoints,
+        },
         "per_category": per,
     }
     md = (
@@ -90,9 +100,11 @@ def main(argv: list[str] | None = None) -> int:
             [{"category": c, **v} for c, v in per.items()],
             ["category", "latent_std", "occupancy_disagreement", "score_spread"],
         )
-        + "\n\nCommand: `python -m benchmarks diversity`\n"
+        + "\n\nCommand: `python -m benchmarks diversity"
+        + (f" --checkpoints {a.checkpoints}" if a.checkpoints else "")
+        + "`\n"
     )
-    path = write_results("diversity", data, md)
+    path = write_results("diversity", data, md, Path(a.out))
     print(f"-> {path}")
     return 0
 
