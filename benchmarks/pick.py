@@ -3,7 +3,8 @@ scenes (normal and hard clutter, and the paper's layouts A and B), with and with
 on the same scenes: success per category and on average.
 
     python -m benchmarks pick [--trials-per-category 10] [--objects DIR] [--address ORCH
-                               --executor EXEC]
+                               --executor EXEC] [--categories C,...] [--checkpoints DIR]
+                               [--completion-only] [--out DIR]
 
 A trial succeeds when the executed grasp holds the PROMPTED object for 5 s after the lift (or
 another object the prompt describes as well: the same colour and label, e.g. two green apples).
@@ -22,7 +23,7 @@ from pathlib import Path
 import grpc
 import numpy as np
 
-from benchmarks.common import md_table, percentiles, write_results
+from benchmarks.common import RESULTS, md_table, percentiles, write_results
 from orchestrator.clients import make_channel
 from scgrasp.api.v1 import executor_pb2 as epb
 from scgrasp.api.v1 import executor_pb2_grpc, orchestrator_pb2_grpc
@@ -148,6 +149,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=BASE_SEED)
     ap.add_argument("--timeout", type=float, default=300.0)
     ap.add_argument("--name", default="pick")
+    ap.add_argument("--out", default=str(RESULTS))
+    ap.add_argument("--checkpoints", help="the embedded complete service's checkpoint folder")
+    ap.add_argument(
+        "--completion-only",
+        action="store_true",
+        help="only the trials with completion (an A/B of checkpoints: the others do not use them)",
+    )
     ap.add_argument(
         "--no-fallback",
         action="store_true",
@@ -171,20 +179,23 @@ def main(argv: list[str] | None = None) -> int:
     if not address:
         from orchestrator.stack import start_stack
 
-        stack = start_stack(args.objects)
+        stack = start_stack(
+            args.objects, checkpoints=Path(args.checkpoints) if args.checkpoints else None
+        )
         address, executor = stack.address, stack.handles["executor"].address
     ex = executor_pb2_grpc.ExecutorServiceStub(make_channel(executor))
     orch = orchestrator_pb2_grpc.OrchestratorServiceStub(make_channel(address))
     rows = []
     try:
-        total = len(categories) * args.trials_per_category * 2
+        modes = (True,) if args.completion_only else (True, False)
+        total = len(categories) * args.trials_per_category * len(modes)
         for cat in categories:
             for k in range(args.trials_per_category):
                 # the category's place in CATEGORIES: a run of some categories sees the same
                 # scenes as a run of all of them
                 seed = args.seed + 1000 * CATEGORIES.index(cat) + k
                 layout, clutter = settings_for(cat, k)
-                for completion in (True, False):
+                for completion in modes:
                     row = run_trial(
                         ex,
                         orch,
@@ -215,6 +226,8 @@ def main(argv: list[str] | None = None) -> int:
         "label) held 5 s after the lift",
         "unbuildable_scenes": f"redrawn up to {REDRAWS} times (seed + {REDRAW_STRIDE} j)",
         "stack": "embedded" if stack else address,
+        "checkpoints": args.checkpoints or "committed",
+        "completion_only": args.completion_only,
         "categories": categories,
         "more": "off (--no-fallback)"
         if args.no_fallback
@@ -226,7 +239,7 @@ def main(argv: list[str] | None = None) -> int:
         "on the observed points (the robot has not moved anything yet)",
     }
     data, md = summarise(rows, settings)
-    path = write_results(args.name, data, md)
+    path = write_results(args.name, data, md, Path(args.out))
     success = data["success_rate"]
     print(
         f"success completion {success['completion']:.3f} / no completion "
@@ -329,6 +342,12 @@ def summarise(rows: list[dict], settings: dict) -> tuple[dict, str]:
     }
     fb, mu = data["fallback_used"], data["more_used"]
     flags = " --no-fallback" if str(settings.get("fallback", "")).startswith("off") else ""
+    if settings.get("checkpoints", "committed") != "committed":
+        flags += f" --checkpoints {settings['checkpoints']}"
+    if settings.get("completion_only"):
+        flags += " --completion-only"
+    if settings.get("categories") and list(settings["categories"]) != list(CATEGORIES):
+        flags += f" --categories {','.join(settings['categories'])}"
     table = md_table(
         [{"category": c, **per_cat[c]} for c in categories] + [{"category": "**mean**", **success}],
         ["category", "completion", "no_completion"],
