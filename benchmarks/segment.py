@@ -2,7 +2,7 @@
 latency per frame and per batch of 8, through a real segment server on a loopback port.
 
     python -m benchmarks segment [--scenes N] [--objects DIR] [--seed S]
-    python -m benchmarks.segment --train-classifier 300   # refit services/segment/category_model.pt
+    python -m benchmarks.segment --train-classifier 1200  # refit category_model.pt (~20 min)
 
 Scenes: executor scenes (``SceneBuilder``, depth noise on) cycling layout A (pringles can or
 wooden block as the primary target), B (hammer, bowl, apple or bottle) and random; objects from

@@ -130,7 +130,10 @@ class Segmenter:
             object), 11.6 % of 5,726 prompts for absent colour / category pairs accepted; at
             0.02: 99.5 % / 19.5 %; with the category probability tempered (``w_category`` 0.5,
             what would rescue half-hidden objects the shape classifier doubts): 99.5 % found
-            but 44.6 % of absent prompts accepted. ``bench segment`` reports the rejection.
+            but 44.6 % of absent prompts accepted (all with the classifier fitted on 300 scenes;
+            session 7's, fitted on 1,200, is less sure of half-hidden objects: bench segment's
+            absent prompts rejected 0.921 -> 0.911, grounding 0.977 -> 0.990). ``bench
+            segment`` reports the rejection.
     """
 
     def __init__(
