@@ -340,6 +340,8 @@ class Trainer:
             if cfg.reset_diffusion:
                 self._reset_diffusion()
         else:
+            if cfg.reset_diffusion:
+                raise ValueError(f"--reset-diffusion needs a checkpoint at {self.out} (no --fresh)")
             mcfg = ModelConfig(
                 category=cfg.category,
                 cube_half=float(cube["half"]),
