@@ -1,7 +1,7 @@
 """Segment benchmark: prompted-target IoU, grounding and category accuracy per clutter level, and
 latency per frame and per batch of 8, through a real segment server on a loopback port.
 
-    python -m benchmarks segment [--scenes N] [--objects DIR] [--seed S]
+    python -m benchmarks segment [--scenes N] [--objects DIR] [--seed S] [--out DIR]
     python -m benchmarks.segment --train-classifier 1200  # refit category_model.pt (~20 min)
 
 Scenes: executor scenes (``SceneBuilder``, depth noise on) cycling layout A (pringles can or
@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import logging
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -416,6 +417,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenes", type=int, default=100, help="scenes per clutter level")
     ap.add_argument("--objects", help="mesh folder <category>/<name>.* instead of the families")
     ap.add_argument("--seed", type=int, default=1_000_000, help="first scene seed")
+    ap.add_argument("--out", default=str(RESULTS), help="results folder")
     ap.add_argument(
         "--train-classifier",
         type=int,
@@ -429,7 +431,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.train_classifier:
         print(train_classifier(args.train_classifier))
         return 0
-    data = run(args.scenes, args.objects, args.seed)
+    data = run(args.scenes, args.objects, args.seed, Path(args.out))
     for level, v in data["levels"].items():
         print(
             f"{level:6s} IoU {v['mean_iou']:.3f} grounding {v['grounding_accuracy']:.3f} "
