@@ -114,24 +114,27 @@ def _tiny_model_cfg() -> dict:
     }
 
 
-def test_tiny_training_lowers_sdf_loss(dataset, tmp_path):
-    out, _ = dataset
-    cfg = TrainConfig(
+def _tiny_train_config(data, tmp_path, **kw) -> TrainConfig:
+    """A few-step run of the tiny model on the fixture's box views into tmp_path/box.pt."""
+    base = dict(
         category="box",
-        data=str(out),
+        data=str(data),
         out=str(tmp_path / "box.pt"),
-        minutes=5,
-        stage="sdf",
         threads=1,
         batch=4,
         input_points=256,
         queries=512,
-        lr=3e-3,
         warmup_steps=5,
-        max_steps=40,
         eval_every_s=1e9,
         chamfer_views=0,
-        model=_tiny_model_cfg(),
+    )
+    return TrainConfig(**{**base, **kw})
+
+
+def test_tiny_training_lowers_sdf_loss(dataset, tmp_path):
+    out, _ = dataset
+    cfg = _tiny_train_config(
+        out, tmp_path, minutes=5, stage="sdf", lr=3e-3, max_steps=40, model=_tiny_model_cfg()
     )
     summary = Trainer(cfg).run()
     s = summary["sdf"]
@@ -177,29 +180,16 @@ def test_v_prediction_gives_back_x0():
 
 def test_reset_diffusion_keeps_the_sdf_and_vae_stages(dataset, tmp_path):
     out, _ = dataset
-    common = dict(
-        category="box",
-        data=str(out),
-        out=str(tmp_path / "box.pt"),
-        threads=1,
-        batch=4,
-        input_points=256,
-        queries=512,
-        warmup_steps=5,
-        max_steps=4,
-        eval_every_s=1e9,
-        chamfer_views=0,
-    )
-    Trainer(TrainConfig(**common, stage="all", model=_tiny_model_cfg())).run()
+
+    def config(**kw) -> TrainConfig:
+        return _tiny_train_config(out, tmp_path, max_steps=4, **kw)
+
+    Trainer(config(stage="all", model=_tiny_model_cfg())).run()
     before, meta = load_checkpoint(tmp_path / "box.pt")
     assert before.cfg.diff_prediction == "x0" and meta["stages_done"] == ["sdf", "vae", "diffusion"]
     with pytest.raises(ValueError, match="plane_res"):
-        Trainer(
-            TrainConfig(**common, stage="diffusion", reset_diffusion=True, model={"plane_res": 8})
-        )
-    cfg = TrainConfig(
-        **common, stage="diffusion", reset_diffusion=True, model={"diff_prediction": "v"}
-    )
+        Trainer(config(stage="diffusion", reset_diffusion=True, model={"plane_res": 8}))
+    cfg = config(stage="diffusion", reset_diffusion=True, model={"diff_prediction": "v"})
     summary = Trainer(cfg).run()
     assert summary["diffusion"]["steps"] == 4
     after, meta = load_checkpoint(tmp_path / "box.pt")

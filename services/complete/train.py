@@ -27,7 +27,7 @@ import logging
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -366,8 +366,7 @@ class Trainer:
         ``TrainConfig.model``'s overrides (only the stage-3 fields may change); its optimizer
         state, progress, steps and seconds go with it."""
         cfg, m = self.cfg, self.model
-        allowed = {f.name for f in fields(ModelConfig)} & DIFFUSION_FIELDS
-        bad = sorted(set(cfg.model) - allowed)
+        bad = sorted(set(cfg.model) - DIFFUSION_FIELDS)
         if bad:
             raise ValueError(f"--reset-diffusion may only change diffusion fields, not {bad}")
         m.cfg = ModelConfig.from_dict({**m.cfg.to_dict(), **cfg.model})
