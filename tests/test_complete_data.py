@@ -31,6 +31,32 @@ def dataset(tmp_path_factory):
     return out, manifest
 
 
+def test_dataset_grows_keeping_built_shapes(dataset, tmp_path):
+    """Rerun with more shapes: the built ones are kept byte for byte, only the new one is built;
+    other settings do not reuse them."""
+    import shutil
+
+    src, manifest = dataset
+    out = tmp_path / "box"
+    shutil.copytree(src, out)
+    before = {f.name: (f.read_bytes(), f.stat().st_mtime_ns) for f in out.glob("*.npz")}
+    cfg = D.DataConfig(sdf_samples=SDF, partial_points=PARTIAL, drops=12)
+    grown = D.build_dataset("box", 3, VIEWS, out, cfg=cfg, seed=7)
+    assert grown["count"] == 3 and [s["file"] for s in grown["shapes"]][-1] == "00002.npz"
+    assert grown["shapes"][:2] == manifest["shapes"]
+    assert grown["grown_from"]["kept_shapes"] == 2 and grown["timing"]["built_shapes"] == 1
+    for name, (data, mtime) in before.items():
+        f = out / name
+        assert f.read_bytes() == data and f.stat().st_mtime_ns == mtime
+    assert len(D.load_views(out)) == 3 * VIEWS
+    cube = D.Cube.for_category("box")
+    assert D._reusable_manifest(out, "box", "train", None, 7, VIEWS, cfg, cube) is not None
+    assert D._reusable_manifest(out, "box", "train", None, 8, VIEWS, cfg, cube) is None
+    assert D._reusable_manifest(out, "box", "train", None, 7, VIEWS + 1, cfg, cube) is None
+    other = D.DataConfig(sdf_samples=SDF, partial_points=PARTIAL, drops=13)
+    assert D._reusable_manifest(out, "box", "train", None, 7, VIEWS, other, cube) is None
+
+
 def _canonical_mesh(z, v: int) -> trimesh.Trimesh:
     can_obj = np.linalg.inv(z["world_from_canonical"][v]) @ z["world_from_object"][v]
     verts = z["mesh_vertices"] @ can_obj[:3, :3].T + can_obj[:3, 3]

@@ -782,17 +782,30 @@ def build_dataset(
     workers: int = 1,
     progress: Callable[[int, int, dict], None] | None = None,
 ) -> dict:
-    """Write ``num_shapes`` shape files and ``manifest.json`` to ``out``; returns the manifest."""
+    """Write ``num_shapes`` shape files and ``manifest.json`` to ``out``; returns the manifest.
+
+    A dataset grows: shapes already in ``out`` under a manifest with the same settings (category,
+    split, objects, seed, views per shape, ``DataConfig``, cube) are kept, not rebuilt (shape
+    ``i`` depends only on (seed, i), so they are the same shapes); only the missing indices are
+    built. Any other setting rebuilds every shape."""
     cfg = cfg or DataConfig()
     cube = Cube.for_category(category, cube_half)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    old = _reusable_manifest(out, category, split, objects_dir, seed, views_per_shape, cfg, cube)
+    summaries: dict[int, dict] = {
+        i: s
+        for i, s in enumerate(old["shapes"] if old else [])
+        if i < num_shapes and (out / s["file"]).exists()
+    }
+    if summaries:
+        log.info("%s: keeping %d shapes already built", out, len(summaries))
     jobs = [
         (i, category, objects_dir, split, views_per_shape, cfg.to_dict(), cube.half, seed, str(out))
         for i in range(num_shapes)
+        if i not in summaries
     ]
     t0 = time.perf_counter()
-    summaries: dict[int, dict] = {}
 
     def run() -> Iterator[tuple[int, dict]]:
         if workers <= 1:
@@ -806,7 +819,7 @@ def build_dataset(
     for done, (i, s) in enumerate(run(), 1):
         summaries[i] = s
         if progress:
-            progress(done, num_shapes, s)
+            progress(done, len(jobs), s)
     wall = time.perf_counter() - t0
     shapes = [summaries[i] for i in range(num_shapes)]
     view_s = [t for s in shapes for t in s["view_seconds"]]
@@ -839,8 +852,43 @@ def build_dataset(
         },
         "shapes": shapes,
     }
+    if old:
+        kept = num_shapes - len(jobs)
+        manifest["grown_from"] = {"kept_shapes": kept, "commit": old.get("commit")}
+        manifest["timing"]["built_shapes"] = len(jobs)
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
     return manifest
+
+
+def _reusable_manifest(
+    out: Path,
+    category: str,
+    split: str,
+    objects_dir: str | None,
+    seed: int,
+    views_per_shape: int,
+    cfg: DataConfig,
+    cube: Cube,
+) -> dict | None:
+    """The manifest in ``out`` when its shapes were built with these settings, else None."""
+    path = out / "manifest.json"
+    if not path.exists():
+        return None
+    try:
+        m = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    same = (
+        m.get("format_version") == FORMAT_VERSION
+        and m.get("category") == category
+        and m.get("split") == split
+        and m.get("objects_dir") == objects_dir
+        and m.get("seed") == seed
+        and m.get("views_per_shape") == views_per_shape
+        and m.get("settings") == json.loads(json.dumps(cfg.to_dict()))
+        and m.get("cube") == {"half": cube.half, "center": list(cube.center)}
+    )
+    return m if same else None
 
 
 # --------------------------------------------------------------------------- loading
