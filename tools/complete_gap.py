@@ -1,0 +1,61 @@
+"""Generalisation of completion checkpoints: each stage's SDF L1 on a dataset's train and val
+shapes (the trainer's split: the last ``val_fraction`` of the shapes are val).
+
+    python tools/complete_gap.py --data data/complete/hammer CKPT [CKPT ...] [--views 96]
+
+Per checkpoint and split, the validation metric of ``train.Stage.evaluate`` (mm, lower is better)
+for the VAE path (complete cloud -> encoder -> VAE -> decoder) and the diffusion path (partial
+cloud -> 4 hypotheses -> the first decoded), on the same ``--views`` views of each split. A
+diffusion stage whose train number is far below its val number has memorised its training
+shapes (benchmarks/results/data_scale/README.md). Prints one JSON line per checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+import numpy as np
+import torch
+
+from services.complete.data import load_views
+from services.complete.model import load_checkpoint
+from services.complete.train import Batcher, Stage, TrainConfig
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--views", type=int, default=96)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("checkpoints", nargs="+")
+    a = ap.parse_args()
+    torch.set_num_threads(a.threads)
+    views = load_views(a.data)
+    cfg = TrainConfig(category=views.manifest["category"], data=a.data, out="unused.pt")
+    shapes = np.unique(views.shape_index)
+    n_val = math.ceil(cfg.val_fraction * len(shapes))
+    is_val = np.isin(views.shape_index, shapes[len(shapes) - n_val :])
+    splits = {
+        "train": views.subset(np.flatnonzero(~is_val)),
+        "val": views.subset(np.flatnonzero(is_val)),
+    }
+    for path in a.checkpoints:
+        model, _ = load_checkpoint(path)
+        model.eval()
+        out: dict = {"checkpoint": path, "data": a.data, "shapes": len(shapes)}
+        for split, vs in splits.items():
+            idx = np.random.default_rng(0).choice(len(vs), min(a.views, len(vs)), replace=False)
+            for name in ("vae", "diffusion"):
+                stage = Stage(name, model, cfg)
+                vals = [
+                    stage.evaluate(Batcher(vs, cfg, 12345).batch(idx[i : i + 32]))["sdf_l1_mm"]
+                    for i in range(0, len(idx), 32)
+                ]
+                out[f"{split}_{name}_sdf_l1_mm"] = round(float(np.mean(vals)), 3)
+        print(json.dumps(out), flush=True)
+
+
+if __name__ == "__main__":
+    main()
