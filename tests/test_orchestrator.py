@@ -150,16 +150,17 @@ def test_pick_tries_more_grasps_then_the_observed_points_only_when_nothing_moved
     tried, then the grasps on the observed points; each only when nothing was executed before,
     and neither when the request asks for the paper's protocol (``no_fallback``). Scenes (at
     this commit's checkpoints and scorer): apple 1300001 at hard clutter, where the top 5 do
-    not plan and a next one does; hammer 1305002 (layout B), whose completed shape gives only
-    2 grasps, neither of which plans. They depend on the models: after retraining, pick others
-    from bench pick's trials (``more_grasps`` > 0, ``fallback_grasps`` > 0)."""
+    not plan and a next one does; bowl 1402007 at hard clutter (26 % visible), whose completed
+    shape gives no grasp at all, and a grasp on the observed points holds it. They depend on the
+    models: after retraining, pick others from bench pick's trials (``more_grasps`` > 0,
+    ``fallback_grasps`` > 0)."""
     _, ex, orch, _ = stack
     used = {}
     cases = [
         ("apple", epb.ResetRequest(seed=1300001, layout="random", clutter=epb.CLUTTER_HARD,
                                    target_category="apple", depth_noise=True), "green apple"),
-        ("hammer", epb.ResetRequest(seed=1305002, layout="B", clutter=epb.CLUTTER_NORMAL,
-                                    depth_noise=True), "green claw hammer"),
+        ("bowl", epb.ResetRequest(seed=1402007, layout="random", clutter=epb.CLUTTER_HARD,
+                                  target_category="bowl", depth_noise=True), "beige bowl"),
     ]  # fmt: skip
     for name, reset, prompt in cases:
         for no_fallback in (False, True) if name == "apple" else (False,):
@@ -175,7 +176,7 @@ def test_pick_tries_more_grasps_then_the_observed_points_only_when_nothing_moved
             stage = _check_chain(r, no_fallback)
             if not no_fallback:
                 used[name] = stage
-    assert used == {"apple": "more", "hammer": "fallback"}, (
+    assert used == {"apple": "more", "bowl": "fallback"}, (
         f"the scenes no longer exercise the chain ({used}): pick others for this test"
     )
 
