@@ -226,3 +226,18 @@ def test_reset_diffusion_keeps_the_sdf_and_vae_stages(dataset, tmp_path):
         if not k.startswith("diffusion."):
             torch.testing.assert_close(a[k], b[k], msg=k)
     assert not torch.equal(a["diffusion.out.weight"], b["diffusion.out.weight"])
+
+
+def test_split_views_holds_out_the_last_shapes():
+    """The trainer's (and tools/complete_gap.py's) split: the last 10 % of the shapes, rounded
+    up, are val; under 3 shapes, val is the training set."""
+    from services.complete.train import split_views
+
+    idx = np.repeat(np.arange(12), 3)
+    views = D.ViewSet({"visible_fraction": idx.astype(np.float32)}, idx, {})
+    train, val, n_val = split_views(views, 0.1)
+    assert n_val == 2 and set(val.shape_index) == {10, 11} and len(val) == 6
+    assert set(train.shape_index) == set(range(10)) and len(train) == 30
+    two = D.ViewSet({"visible_fraction": np.zeros(4, np.float32)}, np.array([0, 0, 1, 1]), {})
+    train, val, n_val = split_views(two, 0.1)
+    assert n_val == 0 and len(train) == len(val) == 4

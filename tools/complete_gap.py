@@ -14,14 +14,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 
 import numpy as np
 import torch
 
 from services.complete.data import load_views
 from services.complete.model import load_checkpoint
-from services.complete.train import Batcher, Stage, TrainConfig
+from services.complete.train import Batcher, Stage, TrainConfig, split_views
 
 
 def main() -> None:
@@ -34,17 +33,12 @@ def main() -> None:
     torch.set_num_threads(a.threads)
     views = load_views(a.data)
     cfg = TrainConfig(category=views.manifest["category"], data=a.data, out="unused.pt")
-    shapes = np.unique(views.shape_index)
-    n_val = math.ceil(cfg.val_fraction * len(shapes))
-    is_val = np.isin(views.shape_index, shapes[len(shapes) - n_val :])
-    splits = {
-        "train": views.subset(np.flatnonzero(~is_val)),
-        "val": views.subset(np.flatnonzero(is_val)),
-    }
+    train, val, _ = split_views(views, cfg.val_fraction)
+    splits = {"train": train, "val": val}
     for path in a.checkpoints:
         model, _ = load_checkpoint(path)
         model.eval()
-        out: dict = {"checkpoint": path, "data": a.data, "shapes": len(shapes)}
+        out: dict = {"checkpoint": path, "data": a.data, "shapes": len(views.manifest["shapes"])}
         for split, vs in splits.items():
             idx = np.random.default_rng(0).choice(len(vs), min(a.views, len(vs)), replace=False)
             for name in ("vae", "diffusion"):

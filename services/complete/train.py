@@ -306,6 +306,17 @@ def chamfer_eval(
 # --------------------------------------------------------------------------- the loop
 
 
+def split_views(views: ViewSet, val_fraction: float) -> tuple[ViewSet, ViewSet, int]:
+    """(train, val, val shape count): the last ``val_fraction`` of the shapes (rounded up) are
+    val; with fewer than 3 shapes there are none and val is the training set."""
+    shapes = np.unique(views.shape_index)
+    n_val = math.ceil(val_fraction * len(shapes)) if len(shapes) >= 3 else 0
+    if not n_val:
+        return views, views, 0
+    is_val = np.isin(views.shape_index, shapes[len(shapes) - n_val :])
+    return views.subset(np.flatnonzero(~is_val)), views.subset(np.flatnonzero(is_val)), n_val
+
+
 class Trainer:
     """Runs the stages with time budgets, logging, checkpoints and resume."""
 
@@ -319,17 +330,12 @@ class Trainer:
         self.summary_path = Path(f"{stem}.summary.json")
         views = load_views(cfg.data)
         self.manifest = views.manifest
-        shapes = np.unique(views.shape_index)
-        n_val = math.ceil(cfg.val_fraction * len(shapes)) if len(shapes) >= 3 else 0
-        val_shapes = shapes[len(shapes) - n_val :] if n_val else shapes[:0]
-        is_val = np.isin(views.shape_index, val_shapes)
-        self.train_views = views.subset(np.flatnonzero(~is_val))
-        self.val_views = views.subset(np.flatnonzero(is_val)) if n_val else self.train_views
+        self.train_views, self.val_views, n_val = split_views(views, cfg.val_fraction)
         log.info(
             "data %s: %d train views, %d val views (%d val shapes)",
             cfg.data,
             len(self.train_views),
-            int(is_val.sum()),
+            len(self.val_views) if n_val else 0,
             n_val,
         )
         cube = self.manifest["cube"]
