@@ -33,20 +33,21 @@ def main() -> None:
     torch.set_num_threads(a.threads)
     views = load_views(a.data)
     cfg = TrainConfig(category=views.manifest["category"], data=a.data, out="unused.pt")
-    train, val, _ = split_views(views, cfg.val_fraction)
-    splits = {"train": train, "val": val}
+    # the same batches (views, query points, input draws) for every checkpoint and stage
+    batches = {}
+    for split, vs in zip(("train", "val"), split_views(views, cfg.val_fraction)[:2], strict=True):
+        idx = np.random.default_rng(0).choice(len(vs), min(a.views, len(vs)), replace=False)
+        batches[split] = [
+            Batcher(vs, cfg, 12345).batch(idx[i : i + 32]) for i in range(0, len(idx), 32)
+        ]
     for path in a.checkpoints:
         model, _ = load_checkpoint(path)
         model.eval()
         out: dict = {"checkpoint": path, "data": a.data, "shapes": len(views.manifest["shapes"])}
-        for split, vs in splits.items():
-            idx = np.random.default_rng(0).choice(len(vs), min(a.views, len(vs)), replace=False)
+        for split, bs in batches.items():
             for name in ("vae", "diffusion"):
                 stage = Stage(name, model, cfg)
-                vals = [
-                    stage.evaluate(Batcher(vs, cfg, 12345).batch(idx[i : i + 32]))["sdf_l1_mm"]
-                    for i in range(0, len(idx), 32)
-                ]
+                vals = [stage.evaluate(b)["sdf_l1_mm"] for b in bs]
                 out[f"{split}_{name}_sdf_l1_mm"] = round(float(np.mean(vals)), 3)
         print(json.dumps(out), flush=True)
 
