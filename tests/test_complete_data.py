@@ -241,3 +241,18 @@ def test_split_views_holds_out_the_last_shapes():
     two = D.ViewSet({"visible_fraction": np.zeros(4, np.float32)}, np.array([0, 0, 1, 1]), {})
     train, val, n_val = split_views(two, 0.1)
     assert n_val == 0 and len(train) == len(val) == 4
+
+
+def test_loss_curve_minutes_add_up_over_runs_of_a_stage():
+    """A stage trained further restarts ``elapsed_s`` at 0: the curve draws it after the run
+    before (cumulative minutes per stage), a resumed run (elapsed goes on) is left as it is."""
+    from services.complete.train import cumulative_minutes
+
+    rows = [
+        {"stage": "sdf", "elapsed_s": e}
+        for e in ("0.0", "60", "120")  # first run
+    ] + [{"stage": "vae", "elapsed_s": e} for e in ("0.0", "30", "90", "150")]  # resumed at 90
+    rows += [{"stage": "vae", "elapsed_s": e} for e in ("0.0", "60")]  # trained further
+    rows += [{"stage": "sdf", "elapsed_s": e} for e in ("0.0", "30")]  # sdf again
+    got = [round(m * 60, 6) for m in cumulative_minutes(rows)]
+    assert got == [0, 60, 120, 0, 30, 90, 150, 150, 210, 120, 150]

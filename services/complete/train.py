@@ -592,19 +592,21 @@ class Trainer:
 
         with self.csv_path.open() as f:
             rows = list(csv.DictReader(f))
+        for x, m in zip(rows, cumulative_minutes(rows), strict=True):
+            x["minutes"] = m
         fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
         for ax, s in zip(axes, STAGES, strict=True):
             for kind, style in (("train", "-"), ("val", "o-")):
                 r = [x for x in rows if x["stage"] == s and x["kind"] == kind]
                 if not r:
                     continue
-                t = [float(x["elapsed_s"]) / 60 for x in r]
+                t = [x["minutes"] for x in r]
                 key = "loss" if (kind == "train" and s == "diffusion") else "sdf_l1_mm"
                 y = [float(x[key]) if x[key] else float(x["loss"]) * 1000 for x in r]
                 what = "x0 MSE" if key == "loss" else "SDF L1 mm"
                 ax.plot(t, y, style, ms=3, label=f"{kind} {what}")
             ax.set_title(f"{self.cfg.category}: {s}")
-            ax.set_xlabel("minutes")
+            ax.set_xlabel("minutes (runs of a stage one after another)")
             ax.set_yscale("log")
             ax.grid(alpha=0.3)
             if ax.lines:
@@ -612,6 +614,19 @@ class Trainer:
         fig.tight_layout()
         fig.savefig(self.png_path, dpi=90)
         plt.close(fig)
+
+
+def cumulative_minutes(rows: list[dict]) -> list[float]:
+    """Minutes into each row's stage over all of its runs: a stage trained further restarts its
+    ``elapsed_s`` at 0, so each restart is drawn after the run before it instead of on top."""
+    out, offset, last = [], {}, {}
+    for x in rows:
+        s, e = x["stage"], float(x["elapsed_s"])
+        if e < last.get(s, 0.0):
+            offset[s] = offset.get(s, 0.0) + last[s]
+        last[s] = e
+        out.append((offset.get(s, 0.0) + e) / 60)
+    return out
 
 
 def tune_malloc() -> None:
