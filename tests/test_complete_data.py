@@ -198,7 +198,7 @@ def test_v_prediction_gives_back_x0():
     t = torch.tensor([0, 10, 500, 900, 999])
     ab = diff.alpha_bar[t][:, None]
     x_t = ab.sqrt() * x0 + (1 - ab).sqrt() * eps
-    diff.forward = lambda x, tt, cond: ab.sqrt() * eps - (1 - ab).sqrt() * x0
+    diff.forward = lambda x, tt, cond, kv=None: ab.sqrt() * eps - (1 - ab).sqrt() * x0
     torch.testing.assert_close(diff.predict_x0(x_t, t, None), x0, atol=1e-4, rtol=1e-4)
     with pytest.raises(ValueError, match="diff_prediction"):
         LatentDiffusion(ModelConfig(diff_prediction="eps"))

@@ -329,22 +329,30 @@ def test_bad_depth_is_invalid_argument(random_server):
     assert len(resp.results) == 1
 
 
+def _hypothesis_planes(category: str, count: int):
+    """A committed checkpoint's model and ``count`` decoded diffusion-prior latents."""
+    from services.complete.registry import ModelRegistry
+
+    model = ModelRegistry(DEFAULT_CHECKPOINTS).get(category).model
+    gen = torch.Generator().manual_seed(0)
+    with torch.inference_mode():
+        z = model.diffusion.latent_mean + model.diffusion.latent_std * torch.randn(
+            count, model.cfg.latent_dim, generator=gen
+        )
+        planes, g = model.vae.decode(z)
+    return model, planes, g
+
+
 def test_bfloat16_decoder_matches_float32():
     """The bfloat16 decoder (``sdf_precision``) gives the float32 surface: same signs on a
     committed checkpoint's 33^3 grid almost everywhere, SDF near the surface within 0.1 mm."""
     from services.complete.inference import multilevel_sdf_grids, sdf_dtype
-    from services.complete.registry import ModelRegistry
 
     with pytest.raises(ValueError, match="sdf_precision"):
         sdf_dtype("float16")
     assert sdf_dtype("auto") in (torch.float32, torch.bfloat16)
-    model = ModelRegistry(DEFAULT_CHECKPOINTS).get("can").model
-    gen = torch.Generator().manual_seed(0)
+    model, planes, g = _hypothesis_planes("can", 2)
     with torch.inference_mode():
-        z = model.diffusion.latent_mean + model.diffusion.latent_std * torch.randn(
-            2, model.cfg.latent_dim, generator=gen
-        )
-        planes, g = model.vae.decode(z)
         ref = multilevel_sdf_grids(model, planes, g, [17, 33])[0]
         low = multilevel_sdf_grids(model, planes, g, [17, 33], dtype=torch.bfloat16)[0]
     assert low.dtype == np.float32
@@ -352,6 +360,64 @@ def test_bfloat16_decoder_matches_float32():
     assert near.sum() > 100
     assert np.abs(low - ref)[near].mean() < 1e-4
     assert (np.sign(low) == np.sign(ref)).mean() > 0.995
+
+
+def test_grid_decoder_matches_pointwise_decoder():
+    """``SDFDecoder.grid_sdf`` (the first layer summed from per-plane and per-axis shares) is the
+    decoder's ``forward`` at the same grid points, to float rounding."""
+    from services.complete.inference import batched_grid_sdf, batched_sdf
+
+    model, planes, g = _hypothesis_planes("hammer", 3)
+    h, c = model.cfg.cube_half, model.cube_center
+    gen = torch.Generator().manual_seed(1)
+    for n in (17, 65):
+        idx = torch.randint(0, n, (3, 5000, 3), generator=gen)
+        lin = torch.linspace(-h, h, n)
+        q = torch.stack([lin[idx[..., 0]], lin[idx[..., 1]], lin[idx[..., 2]]], -1) + c
+        with torch.inference_mode():
+            ref = batched_sdf(model, planes, g, q)
+            # small max_queries: shapes one at a time, their points in several calls
+            got = batched_grid_sdf(model, planes, g, n, idx, max_queries=2048)
+        assert ref.abs().max() > 0.01
+        assert (got - ref).abs().max() < 1e-6, n
+
+
+def test_band_cap_evaluates_fewer_points_and_keeps_the_surface():
+    """A finer level's band capped at the decoder's training clamp (``band_cap_clamps``) sends a
+    fraction of a hammer's 33^3 level to the decoder (its 3 cm cells' band, 5 cm, exceeds the
+    clamp: the uncapped band is the whole level) and keeps the grid near the surface as it was."""
+    from services.complete.inference import InferenceConfig, multilevel_sdf_grids
+
+    assert InferenceConfig().band_cap_clamps == 1.0
+    model, planes, g = _hypothesis_planes("hammer", 2)
+    with torch.inference_mode():
+        ref, _, spacing, full = multilevel_sdf_grids(model, planes, g, [17, 33, 65])
+        got, _, _, capped = multilevel_sdf_grids(
+            model, planes, g, [17, 33, 65], cap=model.cfg.sdf_clamp
+        )
+    assert full[1] == 2 * 33**3
+    assert capped[1] < full[1] / 2 and sum(capped) < sum(full) / 2
+    near = np.abs(ref) < spacing
+    assert near.sum() > 1000
+    assert np.abs(got - ref)[near].max() < 1e-6
+    assert (np.sign(got) == np.sign(ref)).all()
+
+
+def test_cached_cross_attention_matches_the_module():
+    """DDIM projects the condition's keys and values once (``cross_kv``): the denoiser's output
+    is the one of ``nn.MultiheadAttention`` on the condition tokens."""
+    from services.complete.registry import ModelRegistry
+
+    d = ModelRegistry(DEFAULT_CHECKPOINTS).get("can").model.diffusion
+    gen = torch.Generator().manual_seed(0)
+    cond = torch.randn(3, 65, d.cfg.cond_dim, generator=gen)
+    x = torch.randn(3, d.cfg.latent_dim, generator=gen)
+    t = torch.tensor([900, 400, 0])
+    with torch.inference_mode():
+        ref = d(x, t, cond)
+        got = d(x, t, None, d.cross_kv(cond))
+    assert ref.abs().max() > 0.1
+    assert (got - ref).abs().max() < 1e-5
 
 
 def test_thin_walled_shape_is_meshed_one_level_finer():

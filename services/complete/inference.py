@@ -18,7 +18,8 @@ the camera pose, the table plane) ``Completer.complete`` does, per item:
    ``score = exp(-(surface_error_m / surface_scale_m + free_space_violation / free_scale))``,
    in (0, 1], higher is better; the best is chosen.
 4. **Surface**: the chosen hypothesis' SDF on a ``coarse_resolution``^3 grid (33) over the cube,
-   refined ``refine``x (65^3) within 1.5 coarse cells of the surface; **carved**: inside grid
+   refined ``refine``x (65^3) within 1.5 coarse cells of the surface (and within the decoder's
+   training clamp, ``band_cap_clamps``); **carved**: inside grid
    points below the table, and, when the item carries the scene's depth image, inside points
    the camera saw to be empty (in front of their pixel's observed depth by more than
    ``carve_margin_m``: space beyond the object's own pixels, which the probes of step 3 do not
@@ -90,6 +91,11 @@ class InferenceConfig:
     # normal 6.07 -> 4.84, hard 7.83 -> 6.32 mm on the same 30 scenes, 248 -> 487 ms p50.
     thin_ratio: float = 0.6
     thin_max_resolution: int = 129
+    # a finer level re-evaluates grid points whose upsampled |SDF| is under its band (1.75 then
+    # 1.5 cells of the coarser level) and under band_cap_clamps times the decoder's training
+    # clamp (0: no cap): beyond the clamp the decoder only learnt "far" (sdf_l1), so a 3 cm cell
+    # of a hammer's 17^3 level (band 5 cm) no longer sends the whole 33^3 level to the decoder
+    band_cap_clamps: float = 1.0
     score_points: int = 1024
     probe_points: int = 256
     probe_offsets_m: tuple[float, ...] = (0.01, 0.02, 0.04)
@@ -261,13 +267,21 @@ def free_space_probes(
 
 
 def keep_large_pieces(mesh: trimesh.Trimesh, fraction: float) -> trimesh.Trimesh:
-    """Drop connected pieces with less than ``fraction`` of the largest piece's area."""
-    parts = mesh.split(only_watertight=False)
-    if len(parts) <= 1:
+    """Drop connected pieces (faces joined by shared edges, as ``Trimesh.split``) with less
+    than ``fraction`` of the largest piece's area. Labels and per-piece areas only: splitting
+    into meshes took 60-70 ms of a 129^3 bowl's request."""
+    labels = trimesh.graph.connected_component_labels(
+        mesh.face_adjacency, node_count=len(mesh.faces)
+    )
+    areas = np.bincount(labels, weights=mesh.area_faces)
+    if len(areas) <= 1:
         return mesh
-    areas = np.array([p.area for p in parts])
-    keep = [p for p, a in zip(parts, areas, strict=True) if a >= fraction * areas.max()]
-    return trimesh.util.concatenate(keep)
+    keep = areas[labels] >= fraction * areas.max()
+    if keep.all():
+        return mesh
+    out = trimesh.Trimesh(mesh.vertices, mesh.faces[keep], process=False)
+    out.remove_unreferenced_vertices()
+    return out
 
 
 def icp_correction(
@@ -361,6 +375,36 @@ def batched_sdf(
     return out
 
 
+@torch.no_grad()
+def batched_grid_sdf(
+    model: CompletionModel,
+    planes: torch.Tensor,
+    g: torch.Tensor,
+    n: int,
+    idx: torch.Tensor,
+    max_queries: int = 16384,
+    dtype: torch.dtype = torch.float32,
+) -> torch.Tensor:
+    """``batched_sdf`` at points of the n^3 grid over the cube: idx (K, M, 3) long grid indices
+    -> SDF (K, M) metres (float32), through ``SDFDecoder.grid_parts`` / ``grid_sdf`` (the first
+    layer per plane and axis, once per shape), in calls of at most ``max_queries`` points."""
+    k, m = idx.shape[:2]
+    out = torch.empty(k, m)
+    if m == 0:
+        return out
+    dec = model.decoder
+    low = dtype != torch.float32
+    with torch.autocast("cpu", dtype=dtype) if low else contextlib.nullcontext():
+        step = 1 if m >= max_queries else max(1, max_queries // m)
+        for i in range(0, k, step):
+            parts = dec.grid_parts(planes[i : i + step], g[i : i + step], n)
+            for j in range(0, m, max_queries):
+                out[i : i + step, j : j + max_queries] = dec.grid_sdf(
+                    parts, idx[i : i + step, j : j + max_queries]
+                )
+    return out
+
+
 def grid_levels(resolution: int, coarsest: int = 17) -> list[int]:
     """Grid sizes doubling from ``coarsest`` until >= ``resolution``: 65 -> [17, 33, 65]."""
     levels = [coarsest]
@@ -379,6 +423,7 @@ def multilevel_sdf_grids(
     chunk: int = 16384,
     first: torch.Tensor | None = None,
     dtype: torch.dtype = torch.float32,
+    cap: float = math.inf,
 ) -> tuple[np.ndarray, np.ndarray, float, list[int]]:
     """SDF of K shapes on a ``levels[-1]``^3 grid over the cube, evaluated coarse to fine.
 
@@ -396,6 +441,8 @@ def multilevel_sdf_grids(
             test-time refinement: the next level's band, 1.75 coarse cells, covers the change);
             its decoder queries count as 0.
         dtype: the decoder's compute precision (``batched_sdf``).
+        cap: the band in metres is at most this (e.g. the decoder's training clamp: beyond it
+            the network only learnt "far", so a coarse cell that far is not re-evaluated).
     Returns:
         (grids (K, n, n, n) float32 SDF metres indexed [k, ix, iy, iz], origin (3,) metres of
         grid point [0, 0, 0] in the canonical frame, spacing metres, decoder queries per level).
@@ -404,32 +451,31 @@ def multilevel_sdf_grids(
     c = model.cube_center
     k = planes.shape[0]
 
-    def run(q: torch.Tensor) -> torch.Tensor:  # (K, M, 3) -> (K, M)
-        return batched_sdf(model, planes, g, q, chunk, dtype)
+    def run(n: int, idx: torch.Tensor) -> torch.Tensor:  # (K, M, 3) grid indices -> (K, M)
+        return batched_grid_sdf(model, planes, g, n, idx, chunk, dtype)
 
     n0 = levels[0]
     if first is not None:
         grids, counts = first, [0]
     else:
-        lin = torch.linspace(-h, h, n0)
-        pts = torch.stack(torch.meshgrid(lin, lin, lin, indexing="ij"), -1).reshape(-1, 3) + c
-        grids = run(pts.expand(k, -1, -1)).view(k, n0, n0, n0)
+        ar = torch.arange(n0)
+        idx = torch.stack(torch.meshgrid(ar, ar, ar, indexing="ij"), -1).reshape(1, -1, 3)
+        grids = run(n0, idx.expand(k, -1, -1)).view(k, n0, n0, n0)
         counts = [k * n0**3]
     for li, n in enumerate(levels[1:]):
         prev_spacing = 2 * h / (grids.shape[-1] - 1)
         fine = F.interpolate(grids[:, None], size=(n,) * 3, mode="trilinear", align_corners=True)
         fine = fine[:, 0]
-        near = fine.abs() < bands[min(li, len(bands) - 1)] * prev_spacing
+        near = fine.abs() < min(bands[min(li, len(bands) - 1)] * prev_spacing, cap)
         per = near.flatten(1).sum(1)
         m = int(per.max())
         counts.append(int(per.sum()))
         if m:
-            lin = torch.linspace(-h, h, n)
-            q = torch.zeros(k, m, 3)
+            idx = torch.zeros(k, m, 3, dtype=torch.long)
             for i in range(k):
-                idx = near[i].nonzero()
-                q[i, : len(idx)] = torch.stack([lin[idx[:, 0]], lin[idx[:, 1]], lin[idx[:, 2]]], -1)
-            vals = run(q + c)
+                nz = near[i].nonzero()
+                idx[i, : len(nz)] = nz
+            vals = run(n, idx)
             for i in range(k):
                 fine[i][near[i]] = vals[i, : int(per[i])]
         grids = fine
@@ -478,6 +524,8 @@ class Completer:
         )
         self.category = model.cfg.category
         self.sdf_dtype = sdf_dtype(self.config.sdf_precision)
+        c = self.config.band_cap_clamps
+        self.band_cap = c * model.cfg.sdf_clamp if c > 0 else math.inf
 
     # ---------------------------------------------------------------- steps
 
@@ -849,7 +897,7 @@ class Completer:
         reuse = self.config.reuse_rank_grid and levels[0] == self.config.rank_grid
         first = torch.stack(first) if reuse and all(f is not None for f in first) else None
         grids, origin, spacing, counts = multilevel_sdf_grids(
-            self.model, planes, g, levels, first=first, dtype=self.sdf_dtype
+            self.model, planes, g, levels, first=first, dtype=self.sdf_dtype, cap=self.band_cap
         )
         grids = list(grids)
         spacings = [spacing] * n
@@ -867,6 +915,7 @@ class Completer:
                 finer,
                 first=torch.from_numpy(np.stack([grids[i] for i in thin])),
                 dtype=self.sdf_dtype,
+                cap=self.band_cap,
             )
             for j, i in enumerate(thin):
                 grids[i], spacings[i] = fine[j], fine_spacing
@@ -889,6 +938,7 @@ class Completer:
                     all_g[j : j + 1],
                     levels,
                     dtype=self.sdf_dtype,
+                    cap=self.band_cap,
                 )
                 out = self._mesh(it, grid_k[0], origin, spacing, timings)
                 item_levels[i], thin_queries[i] = levels, 0

@@ -267,10 +267,73 @@ class SDFDecoder(nn.Module):
 
     def forward(self, planes: torch.Tensor, g: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
         x = torch.cat([self.sample_planes(planes, q), fourier(q, self.freqs)], -1)
-        h = F.relu(self.fc_in(x) + self.fc_g(g)[:, None, :], inplace=True)
+        return self._mlp(self.fc_in(x) + self.fc_g(g)[:, None, :])
+
+    def _mlp(self, h: torch.Tensor) -> torch.Tensor:
+        """First-layer pre-activations (B, M, hidden) -> SDF (B, M) metres."""
+        h = F.relu(h, inplace=True)
         for lin in self.hidden:
             h = F.relu(lin(h), inplace=True)
         return self.out(h)[..., 0] * self.scale
+
+    def grid_parts(self, planes: torch.Tensor, g: torch.Tensor, n: int) -> GridParts:
+        """The first layer of ``forward`` split by what each part depends on, on a grid of n
+        points per axis over the cube (normalised coordinates ``linspace(-1, 1, n)``): each
+        plane's share of ``fc_in`` depends on two coordinates (evaluated on that plane's n x n
+        grid) and each Fourier feature on one (n points per axis). ``grid_sdf`` sums them per
+        grid point: no triplane sampling and no 3C + 27 wide product at every point."""
+        b, c = planes.shape[0], planes.shape[2]
+        lin = torch.linspace(-1.0, 1.0, n, dtype=planes.dtype)
+        u, v = torch.meshgrid(lin, lin, indexing="ij")  # point [i, j] at (u, v) = (lin i, lin j)
+        uv = torch.stack([u, v], -1).reshape(1, n * n, 1, 2).expand(b, -1, -1, -1)
+        w = self.fc_in.weight  # (H, 3C + d_q): the plane features, then the Fourier features
+        planes_h = []
+        for k in range(3):
+            f = F.grid_sample(
+                planes[:, k], uv, mode="bilinear", padding_mode="border", align_corners=False
+            )[..., 0]  # (B, C, n*n)
+            # (B, n*n, C) @ (C, H): rows contiguous for the gathers of grid_sdf
+            planes_h.append((f.transpose(1, 2) @ w[:, k * c : (k + 1) * c].T).flatten(0, 1))
+        fq = fourier(lin[:, None].expand(-1, 3), self.freqs)  # (n, d_q), every axis at lin
+        f = self.freqs
+        axes_h = []
+        for a in range(3):  # fourier's columns: x y z, sin (axis, freq), cos (axis, freq)
+            cols = [
+                a,
+                *(3 + a * f + i for i in range(f)),
+                *(3 + 3 * f + a * f + i for i in range(f)),
+            ]
+            axes_h.append(fq[:, cols] @ w[:, 3 * c :][:, cols].T)  # (n, H)
+        fx, fy, fz = axes_h
+        bias = self.fc_in.bias + self.fc_g(g)  # (B, H)
+        # folded in: x, y and the biases into the xy plane's share, z into the yz plane's
+        hd = w.shape[0]
+        xy = planes_h[0].view(b, n, n, hd) + (fx[:, None] + fy[None, :]) + bias[:, None, None]
+        yz = planes_h[2].view(b, n, n, hd) + fz[None, :]
+        return GridParts(n, [xy.reshape(b * n * n, hd), planes_h[1], yz.reshape(b * n * n, hd)])
+
+    def grid_sdf(self, parts: GridParts, idx: torch.Tensor) -> torch.Tensor:
+        """``forward`` at grid points: idx (B, M, 3) long [ix, iy, iz] of ``parts``' grid
+        (point = lin[idx]) -> SDF (B, M) metres; the same to float rounding."""
+        n = parts.n
+        b, m = idx.shape[:2]
+        ix, iy, iz = (i.reshape(-1) for i in idx.unbind(-1))
+        shape = (torch.arange(b)[:, None] * (n * n)).expand(b, m).reshape(-1)  # row offsets
+        pxy, pxz, pyz = parts.planes
+        h = pxy.index_select(0, shape + ix * n + iy)
+        h += pxz.index_select(0, shape + ix * n + iz)
+        h += pyz.index_select(0, shape + iy * n + iz)
+        return self._mlp(h.view(b, m, -1))
+
+
+@dataclass
+class GridParts:
+    """``SDFDecoder.grid_parts``: the first layer's shares on an n^3 grid, for B shapes: xy
+    (+ the x and y Fourier shares + fc_in's bias + fc_g(g)), xz, yz (+ the z Fourier share),
+    each (B * n * n, H) with row b * n * n + i * n + j for the plane point (lin i, lin j)."""
+
+    n: int
+    planes: list[torch.Tensor]
 
 
 # --------------------------------------------------------------------------- stage 2
@@ -393,12 +456,53 @@ class DenoiserBlock(nn.Module):
         nn.init.zeros_(self.film.weight)
         nn.init.zeros_(self.film.bias)
 
-    def forward(self, x: torch.Tensor, temb: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+    def _cross_weights(self) -> list[tuple[torch.Tensor, torch.Tensor | None]]:
+        """The cross-attention's (weight, bias) of its query, key and value projections."""
+        a = self.cross
+        ws = (
+            a.in_proj_weight.chunk(3)
+            if a._qkv_same_embed_dim
+            else (a.q_proj_weight, a.k_proj_weight, a.v_proj_weight)
+        )
+        bs = a.in_proj_bias.chunk(3) if a.in_proj_bias is not None else (None,) * 3
+        return list(zip(ws, bs, strict=True))
+
+    def cross_kv(self, cond: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Keys and values (B, heads, T, width / heads) of the cross-attention for condition
+        tokens (B, T, cond_dim). They are the same at every denoising step, so DDIM projects
+        them once (``forward(..., kv=)``) instead of once per step and block."""
+        (_, _), (wk, bk), (wv, bv) = self._cross_weights()
+        b, t, _ = cond.shape
+        heads = self.cross.num_heads
+        k = F.linear(cond, wk, bk).view(b, t, heads, -1).transpose(1, 2)
+        v = F.linear(cond, wv, bv).view(b, t, heads, -1).transpose(1, 2)
+        return k, v
+
+    def _cross_cached(self, h: torch.Tensor, kv: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+        """``self.cross(h, cond, cond)`` from keys and values of ``cross_kv(cond)`` (no dropout,
+        no extra key / value biases in this block: the same result to float rounding)."""
+        (wq, bq), _, _ = self._cross_weights()
+        b, n, w = h.shape
+        q = F.linear(h, wq, bq).view(b, n, self.cross.num_heads, -1).transpose(1, 2)
+        o = F.scaled_dot_product_attention(q, *kv).transpose(1, 2).reshape(b, n, w)
+        return self.cross.out_proj(o)
+
+    def forward(
+        self,
+        x: torch.Tensor,
+        temb: torch.Tensor,
+        cond: torch.Tensor | None,
+        kv: tuple[torch.Tensor, torch.Tensor] | None = None,
+    ) -> torch.Tensor:
+        """``kv``: ``cross_kv(cond)`` computed once (``cond`` is then not used)."""
         s1, b1, s2, b2, s3, b3 = self.film(temb)[:, None].chunk(6, -1)
         h = self.n1(x) * (1 + s1) + b1
         x = x + self.attn(h, h, h, need_weights=False)[0]
         h = self.n2(x) * (1 + s2) + b2
-        x = x + self.cross(h, cond, cond, need_weights=False)[0]
+        if kv is None:
+            x = x + self.cross(h, cond, cond, need_weights=False)[0]
+        else:
+            x = x + self._cross_cached(h, kv)
         h = self.n3(x) * (1 + s3) + b3
         return x + self.mlp(h)
 
@@ -448,19 +552,35 @@ class LatentDiffusion(nn.Module):
         a = t.float()[:, None] * f
         return self.temb(torch.cat([torch.sin(a), torch.cos(a)], -1))
 
-    def forward(self, x_t: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self,
+        x_t: torch.Tensor,
+        t: torch.Tensor,
+        cond: torch.Tensor | None,
+        kv: list[tuple[torch.Tensor, torch.Tensor]] | None = None,
+    ) -> torch.Tensor:
         """The network's output (B, latent_dim), x0 or v (standardised), from x_t (B,
-        latent_dim), t (B,) and condition tokens."""
+        latent_dim), t (B,) and condition tokens (or ``kv``: ``cross_kv(cond)``)."""
         b = x_t.shape[0]
         h = self.inp(x_t.view(b, -1, self.tok)) + self.pos
         te = self.time_embedding(t)
-        for blk in self.blocks:
-            h = blk(h, te, cond)
+        for i, blk in enumerate(self.blocks):
+            h = blk(h, te, cond, kv[i] if kv is not None else None)
         return self.out(self.norm(h)).reshape(b, -1)
 
-    def predict_x0(self, x_t: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        """Standardised x0 (B, latent_dim) from x_t, t (B,) and condition tokens."""
-        out = self(x_t, t, cond)
+    def cross_kv(self, cond: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Every block's cross-attention keys and values for condition tokens (B, T, D)."""
+        return [blk.cross_kv(cond) for blk in self.blocks]
+
+    def predict_x0(
+        self,
+        x_t: torch.Tensor,
+        t: torch.Tensor,
+        cond: torch.Tensor | None,
+        kv: list[tuple[torch.Tensor, torch.Tensor]] | None = None,
+    ) -> torch.Tensor:
+        """Standardised x0 (B, latent_dim) from x_t, t (B,) and condition tokens (or ``kv``)."""
+        out = self(x_t, t, cond, kv)
         if self.cfg.diff_prediction == "x0":
             return out
         ab = self.alpha_bar[t][:, None]
@@ -500,9 +620,10 @@ class LatentDiffusion(nn.Module):
         -> (M, latent_dim) raw latents. ``sample`` is this with fresh noise."""
         steps = steps or self.cfg.ddim_steps
         ts = torch.linspace(self.cfg.timesteps - 1, 0, steps).round().long().tolist()
+        kv = self.cross_kv(cond)  # the condition's keys and values, once for all steps
         for i, t in enumerate(ts):
             ab = self.alpha_bar[t]
-            x0 = self.predict_x0(x, torch.full((x.shape[0],), t, dtype=torch.long), cond)
+            x0 = self.predict_x0(x, torch.full((x.shape[0],), t, dtype=torch.long), None, kv)
             if i + 1 == len(ts):
                 x = x0
                 break
@@ -634,8 +755,14 @@ def extract_surface(
 
     if not (grid.min() < 0 < grid.max()):
         return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
-    v, f, _, _ = marching_cubes(grid, 0.0, spacing=(spacing,) * 3)
-    return v + origin, f
+    # only the inside points' bounding box, one point wider, can hold a sign change: the same
+    # surface from a smaller grid (a bowl fills a third of its cube's height: 129^3 -> ~1/6)
+    inside = np.argwhere(grid < 0)
+    lo = np.maximum(inside.min(0) - 1, 0)
+    hi = np.minimum(inside.max(0) + 2, grid.shape)
+    sub = grid[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
+    v, f, _, _ = marching_cubes(sub, 0.0, spacing=(spacing,) * 3)
+    return v + origin + spacing * lo, f
 
 
 def chamfer_mm(a: np.ndarray, b: np.ndarray) -> float:
