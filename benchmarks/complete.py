@@ -259,20 +259,20 @@ def _png(path: Path, examples: dict, levels: list[str], categories: list[str]) -
 
 
 def batch_cost(completer, observations: list, sizes=(1, 4, 16), repeats: int = 2) -> dict:
-    """Per-object wall seconds of ``completer.complete`` at each batch size (best of repeats)."""
+    """Per-object wall seconds of ``completer.complete`` at each batch size (best of repeats),
+    every size over the same ``max(sizes)`` observations (in batches of that size): objects
+    differ in cost (a bowl's thin-wall level, an easy view's denser band), so batch 1 measured
+    on other objects than batch 16 compared the objects as much as the batching."""
     out = {}
-    pool = [observations[i % len(observations)] for i in range(max(sizes))]
+    n = max(sizes)
+    pool = [observations[i % len(observations)] for i in range(n)]
     for b in sizes:
         best = np.inf
         for _ in range(repeats):
             t0 = time.perf_counter()
-            if b == 1:
-                for o in pool[:4]:
-                    completer.complete([o])
-                best = min(best, (time.perf_counter() - t0) / 4)
-            else:
-                completer.complete(pool[:b])
-                best = min(best, (time.perf_counter() - t0) / b)
+            for i in range(0, n, b):
+                completer.complete(pool[i : i + b])
+            best = min(best, (time.perf_counter() - t0) / n)
         out[str(b)] = best
     return out
 
