@@ -67,6 +67,11 @@ class OrchestratorConfig(BaseModel):
         description="Pick with completion: when no grasp on the completed shape plans (or there "
         "is none), try grasps on the observed points (PickRequest.no_fallback turns it off)",
     )
+    grasp_observed: bool = Field(
+        True,
+        description="with completion, the target's observed points go to the grasp service too: "
+        "no grasp whose fingers come down on them (a completion too narrow on its hidden side)",
+    )
     free_space_pool: int = Field(
         4,
         ge=0,

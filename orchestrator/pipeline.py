@@ -275,8 +275,9 @@ class Pipeline:
             timings["complete"] = time.monotonic() - t
             resp.completed.CopyFrom(done.mesh)
             surface = done.surface
+        observed = inst.cloud if completion and self.config.grasp_observed else None
         grasps, inside, after = self._ranked_grasps(
-            frame, mask, surface, table, opts, deadline, is_cancelled, timings, more
+            frame, mask, surface, table, opts, deadline, is_cancelled, timings, more, observed
         )
         resp.grasps.extend(grasps)
         resp.in_cone.extend(inside)
@@ -298,10 +299,12 @@ class Pipeline:
         is_cancelled: Callable[[], bool] | None,
         timings: dict[str, float],
         more: int = 0,
+        observed: types_pb2.PointCloud | None = None,
     ) -> tuple[list[types_pb2.Grasp], list[bool], list[types_pb2.Grasp]]:
-        """Grasps on ``surface`` (the scene outside ``mask`` as obstacles), ranked: the top K,
-        those in the cone around vertical first (``opts`` or the config); which are in the
-        cone; and the ``more`` grasps ranked after them."""
+        """Grasps on ``surface`` (the scene outside ``mask`` as obstacles; ``observed``: the
+        target's own observed points, no finger may land on them), ranked: the top K, those in
+        the cone around vertical first (``opts`` or the config); which are in the cone; and the
+        ``more`` grasps ranked after them."""
         k = opts.top_k or self.config.top_k
         cone = opts.cone_deg or self.config.cone_deg
         t = time.monotonic()
@@ -313,6 +316,8 @@ class Pipeline:
             max_grasps=self.config.num_grasps,
             seed=opts.seed,
         )
+        if observed is not None:
+            gitem.observed.CopyFrom(observed)
         timings["scene_cloud"] = time.monotonic() - t
         t = time.monotonic()
         generated = self.grasp_queue(_Work(gitem, deadline), deadline, is_cancelled)

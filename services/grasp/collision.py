@@ -92,21 +92,26 @@ def frame_coords(poses: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 
 def hits_gripper(
-    coords: np.ndarray, openings: np.ndarray, gripper: GripperSpec, p: CollisionParams
+    coords: np.ndarray,
+    openings: np.ndarray,
+    gripper: GripperSpec,
+    p: CollisionParams,
+    min_points: int = 1,
 ) -> np.ndarray:
-    """(M,) bool: any point of grasp-frame coordinates ``coords`` (3, M, N) lies inside grasp
-    m's swept, inflated palm or finger boxes at opening ``openings[m]``."""
+    """(M,) bool: at least ``min_points`` points of grasp-frame coordinates ``coords``
+    (3, M, N) lie inside grasp m's swept, inflated palm or finger boxes at opening
+    ``openings[m]``."""
     if coords.shape[2] == 0 or coords.shape[1] == 0:
         return np.zeros(coords.shape[1], dtype=bool)
     x, y, z = coords
     palm = palm_box(gripper, p).astype(np.float32)
-    hit = (
+    in_palm = (
         (z > palm[0, 2])
         & (z < palm[1, 2])
         & (np.abs(y) < palm[1, 1])
         & (x > palm[0, 0])
         & (x < palm[1, 0])
-    ).any(axis=1)
+    )
     lo, hi = finger_boxes(gripper, openings, p)
     lo, hi = lo.astype(np.float32), hi.astype(np.float32)
     # y and z ranges are shared by both fingers; the fingers are symmetric about x = 0
@@ -118,7 +123,9 @@ def hits_gripper(
         & (ax > lo[:, None, 0, 0])
         & (ax < hi[:, None, 0, 0])
     )
-    return hit | fingers.any(axis=1)
+    if min_points <= 1:
+        return in_palm.any(axis=1) | fingers.any(axis=1)
+    return (in_palm | fingers).sum(axis=1) >= min_points
 
 
 def plane_clearance(

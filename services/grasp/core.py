@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import open3d as o3d
@@ -74,6 +74,8 @@ class GeneratorParams:
         extrude_obstacles: with a table, the scene's points are also extruded down to it (a
             height map): a single view misses the far and under sides of the other objects.
         heightmap_cell: the height map's cell size, m.
+        observed_min_points: a grasp whose fingers or palm hold this many of the request's
+            ``observed`` points is dropped.
     """
 
     sampler: SamplerParams = field(default_factory=SamplerParams)
@@ -92,6 +94,7 @@ class GeneratorParams:
     max_scene_checks: int = 512
     extrude_obstacles: bool = True
     heightmap_cell: float = 0.004
+    observed_min_points: int = 3
 
 
 @dataclass(frozen=True)
@@ -102,6 +105,10 @@ class GraspRequest:
         cloud: the object's points (normals optional), or None when ``mesh`` is given.
         mesh: the object as a mesh (preferred over ``cloud`` when both are given).
         scene: everything else, for collision checks (may include the table and the object).
+        observed: the object's own observed points when ``cloud`` / ``mesh`` is a completed
+            shape: grasps whose opened, swept fingers or palm hold ``observed_min_points`` of
+            them are dropped (a completion too narrow on its hidden side puts the TCP off
+            centre: a finger comes down on the rim the camera saw).
         table: the support plane.
         gripper: a name of ``scgrasp.grippers.GRIPPERS``.
         max_grasps: at most this many grasps (0: the default).
@@ -111,6 +118,7 @@ class GraspRequest:
     cloud: PointCloud | None = None
     mesh: TriMesh | None = None
     scene: PointCloud | None = None
+    observed: PointCloud | None = None
     table: Plane | None = None
     gripper: str = "franka"
     max_grasps: int = 0
@@ -221,6 +229,22 @@ class GraspGenerator:
         hit = hits_gripper(frame_coords(closed.poses[idx], coll), openings[idx], gripper, cp)
         idx = idx[~hit]
         lap("self_collision")
+        if req.observed is not None and len(req.observed.points) and len(idx):
+            seen = np.asarray(req.observed.points, dtype=float)
+            if len(seen) > sp.n_collide:
+                seen = seen[rng.choice(len(seen), sp.n_collide, replace=False)]
+            # real points: no inflation (the pads' inner faces are exact anyway); a few stray
+            # ones (a mask's edge pixels) do not veto a grasp
+            hit = hits_gripper(
+                frame_coords(closed.poses[idx], seen),
+                openings[idx],
+                gripper,
+                replace(cp, inflation=0.0),
+                min_points=p.observed_min_points,
+            )
+            timings["observed_dropped"] = float(hit.sum())
+            idx = idx[~hit]
+            lap("observed_collision")
         if len(idx) == 0:
             timings["total"] = time.perf_counter() - t0
             return empty

@@ -39,6 +39,15 @@ def request_from_pb(item: pb.GenerateItem, field: str) -> GraspRequest:
         scene = convert.from_cloud(
             item.scene, f"{field}.scene", min_points=0, max_points=MAX_SCENE_POINTS
         )
+    observed = None
+    if item.HasField("observed") and not convert.is_empty(item.observed.points):
+        observed = convert.from_cloud(
+            item.observed, f"{field}.observed", min_points=0, max_points=MAX_OBJECT_POINTS
+        )
+        if observed.frame != "world":
+            raise InvalidArgument(
+                f"{field}.observed.frame", f"must be 'world', got {observed.frame!r}"
+            )
     if item.HasField("table"):
         table = convert.from_plane(item.table, f"{field}.table")
     if item.max_grasps < 0:
@@ -47,6 +56,7 @@ def request_from_pb(item: pb.GenerateItem, field: str) -> GraspRequest:
         cloud=cloud,
         mesh=mesh,
         scene=scene,
+        observed=observed,
         table=table,
         gripper=item.gripper or "franka",
         max_grasps=item.max_grasps,

@@ -25,7 +25,7 @@ _sym_db = _symbol_database.Default()
 from scgrasp.api.v1 import types_pb2 as scgrasp_dot_api_dot_v1_dot_types__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1ascgrasp/api/v1/grasp.proto\x12\x0escgrasp.api.v1\x1a\x1ascgrasp/api/v1/types.proto\"\xe9\x01\n\x0cGenerateItem\x12*\n\x06object\x18\x01 \x01(\x0b\x32\x1a.scgrasp.api.v1.PointCloud\x12)\n\x0bobject_mesh\x18\x02 \x01(\x0b\x32\x14.scgrasp.api.v1.Mesh\x12)\n\x05scene\x18\x03 \x01(\x0b\x32\x1a.scgrasp.api.v1.PointCloud\x12$\n\x05table\x18\x04 \x01(\x0b\x32\x15.scgrasp.api.v1.Plane\x12\x0f\n\x07gripper\x18\x05 \x01(\t\x12\x12\n\nmax_grasps\x18\x06 \x01(\x05\x12\x0c\n\x04seed\x18\x07 \x01(\x04\">\n\x0fGenerateRequest\x12+\n\x05items\x18\x01 \x03(\x0b\x32\x1c.scgrasp.api.v1.GenerateItem\"\x8b\x01\n\x0eGenerateResult\x12%\n\x06grasps\x18\x01 \x03(\x0b\x32\x15.scgrasp.api.v1.Grasp\x12(\n\x05\x65rror\x18\x02 \x01(\x0b\x32\x19.scgrasp.api.v1.ItemError\x12(\n\x07timings\x18\x03 \x01(\x0b\x32\x17.scgrasp.api.v1.Timings\"C\n\x10GenerateResponse\x12/\n\x07results\x18\x01 \x03(\x0b\x32\x1e.scgrasp.api.v1.GenerateResult\"\x15\n\x13ListGrippersRequest\"B\n\x0bGripperInfo\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x11\n\tmax_width\x18\x02 \x01(\x01\x12\x12\n\ntcp_offset\x18\x03 \x01(\x01\"E\n\x14ListGrippersResponse\x12-\n\x08grippers\x18\x01 \x03(\x0b\x32\x1b.scgrasp.api.v1.GripperInfo2\xb8\x01\n\x0cGraspService\x12M\n\x08Generate\x12\x1f.scgrasp.api.v1.GenerateRequest\x1a .scgrasp.api.v1.GenerateResponse\x12Y\n\x0cListGrippers\x12#.scgrasp.api.v1.ListGrippersRequest\x1a$.scgrasp.api.v1.ListGrippersResponseb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1ascgrasp/api/v1/grasp.proto\x12\x0escgrasp.api.v1\x1a\x1ascgrasp/api/v1/types.proto\"\x97\x02\n\x0cGenerateItem\x12*\n\x06object\x18\x01 \x01(\x0b\x32\x1a.scgrasp.api.v1.PointCloud\x12)\n\x0bobject_mesh\x18\x02 \x01(\x0b\x32\x14.scgrasp.api.v1.Mesh\x12)\n\x05scene\x18\x03 \x01(\x0b\x32\x1a.scgrasp.api.v1.PointCloud\x12$\n\x05table\x18\x04 \x01(\x0b\x32\x15.scgrasp.api.v1.Plane\x12\x0f\n\x07gripper\x18\x05 \x01(\t\x12\x12\n\nmax_grasps\x18\x06 \x01(\x05\x12\x0c\n\x04seed\x18\x07 \x01(\x04\x12,\n\x08observed\x18\x08 \x01(\x0b\x32\x1a.scgrasp.api.v1.PointCloud\">\n\x0fGenerateRequest\x12+\n\x05items\x18\x01 \x03(\x0b\x32\x1c.scgrasp.api.v1.GenerateItem\"\x8b\x01\n\x0eGenerateResult\x12%\n\x06grasps\x18\x01 \x03(\x0b\x32\x15.scgrasp.api.v1.Grasp\x12(\n\x05\x65rror\x18\x02 \x01(\x0b\x32\x19.scgrasp.api.v1.ItemError\x12(\n\x07timings\x18\x03 \x01(\x0b\x32\x17.scgrasp.api.v1.Timings\"C\n\x10GenerateResponse\x12/\n\x07results\x18\x01 \x03(\x0b\x32\x1e.scgrasp.api.v1.GenerateResult\"\x15\n\x13ListGrippersRequest\"B\n\x0bGripperInfo\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x11\n\tmax_width\x18\x02 \x01(\x01\x12\x12\n\ntcp_offset\x18\x03 \x01(\x01\"E\n\x14ListGrippersResponse\x12-\n\x08grippers\x18\x01 \x03(\x0b\x32\x1b.scgrasp.api.v1.GripperInfo2\xb8\x01\n\x0cGraspService\x12M\n\x08Generate\x12\x1f.scgrasp.api.v1.GenerateRequest\x1a .scgrasp.api.v1.GenerateResponse\x12Y\n\x0cListGrippers\x12#.scgrasp.api.v1.ListGrippersRequest\x1a$.scgrasp.api.v1.ListGrippersResponseb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -33,19 +33,19 @@ _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'scgrasp.api.v1.grasp_pb2', 
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
   _globals['_GENERATEITEM']._serialized_start=75
-  _globals['_GENERATEITEM']._serialized_end=308
-  _globals['_GENERATEREQUEST']._serialized_start=310
-  _globals['_GENERATEREQUEST']._serialized_end=372
-  _globals['_GENERATERESULT']._serialized_start=375
-  _globals['_GENERATERESULT']._serialized_end=514
-  _globals['_GENERATERESPONSE']._serialized_start=516
-  _globals['_GENERATERESPONSE']._serialized_end=583
-  _globals['_LISTGRIPPERSREQUEST']._serialized_start=585
-  _globals['_LISTGRIPPERSREQUEST']._serialized_end=606
-  _globals['_GRIPPERINFO']._serialized_start=608
-  _globals['_GRIPPERINFO']._serialized_end=674
-  _globals['_LISTGRIPPERSRESPONSE']._serialized_start=676
-  _globals['_LISTGRIPPERSRESPONSE']._serialized_end=745
-  _globals['_GRASPSERVICE']._serialized_start=748
-  _globals['_GRASPSERVICE']._serialized_end=932
+  _globals['_GENERATEITEM']._serialized_end=354
+  _globals['_GENERATEREQUEST']._serialized_start=356
+  _globals['_GENERATEREQUEST']._serialized_end=418
+  _globals['_GENERATERESULT']._serialized_start=421
+  _globals['_GENERATERESULT']._serialized_end=560
+  _globals['_GENERATERESPONSE']._serialized_start=562
+  _globals['_GENERATERESPONSE']._serialized_end=629
+  _globals['_LISTGRIPPERSREQUEST']._serialized_start=631
+  _globals['_LISTGRIPPERSREQUEST']._serialized_end=652
+  _globals['_GRIPPERINFO']._serialized_start=654
+  _globals['_GRIPPERINFO']._serialized_end=720
+  _globals['_LISTGRIPPERSRESPONSE']._serialized_start=722
+  _globals['_LISTGRIPPERSRESPONSE']._serialized_end=791
+  _globals['_GRASPSERVICE']._serialized_start=794
+  _globals['_GRASPSERVICE']._serialized_end=978
 # @@protoc_insertion_point(module_scope)

@@ -8,7 +8,7 @@ from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
 DESCRIPTOR: _descriptor.FileDescriptor
 
 class GenerateItem(_message.Message):
-    __slots__ = ("object", "object_mesh", "scene", "table", "gripper", "max_grasps", "seed")
+    __slots__ = ("object", "object_mesh", "scene", "table", "gripper", "max_grasps", "seed", "observed")
     OBJECT_FIELD_NUMBER: _ClassVar[int]
     OBJECT_MESH_FIELD_NUMBER: _ClassVar[int]
     SCENE_FIELD_NUMBER: _ClassVar[int]
@@ -16,6 +16,7 @@ class GenerateItem(_message.Message):
     GRIPPER_FIELD_NUMBER: _ClassVar[int]
     MAX_GRASPS_FIELD_NUMBER: _ClassVar[int]
     SEED_FIELD_NUMBER: _ClassVar[int]
+    OBSERVED_FIELD_NUMBER: _ClassVar[int]
     object: _types_pb2.PointCloud
     object_mesh: _types_pb2.Mesh
     scene: _types_pb2.PointCloud
@@ -23,7 +24,8 @@ class GenerateItem(_message.Message):
     gripper: str
     max_grasps: int
     seed: int
-    def __init__(self, object: _Optional[_Union[_types_pb2.PointCloud, _Mapping]] = ..., object_mesh: _Optional[_Union[_types_pb2.Mesh, _Mapping]] = ..., scene: _Optional[_Union[_types_pb2.PointCloud, _Mapping]] = ..., table: _Optional[_Union[_types_pb2.Plane, _Mapping]] = ..., gripper: _Optional[str] = ..., max_grasps: _Optional[int] = ..., seed: _Optional[int] = ...) -> None: ...
+    observed: _types_pb2.PointCloud
+    def __init__(self, object: _Optional[_Union[_types_pb2.PointCloud, _Mapping]] = ..., object_mesh: _Optional[_Union[_types_pb2.Mesh, _Mapping]] = ..., scene: _Optional[_Union[_types_pb2.PointCloud, _Mapping]] = ..., table: _Optional[_Union[_types_pb2.Plane, _Mapping]] = ..., gripper: _Optional[str] = ..., max_grasps: _Optional[int] = ..., seed: _Optional[int] = ..., observed: _Optional[_Union[_types_pb2.PointCloud, _Mapping]] = ...) -> None: ...
 
 class GenerateRequest(_message.Message):
     __slots__ = ("items",)
