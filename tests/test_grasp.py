@@ -210,6 +210,35 @@ def test_scene_points_are_avoided(stub):
     ).any()
 
 
+def test_fingers_do_not_land_on_the_observed_points(stub):
+    """A completed can too narrow on its hidden side (radius 28 mm, its axis 5 mm off the real
+    one, 35 mm) puts grasps across the view off centre: a finger would come down on the rim the
+    camera saw. With those observed points in ``GenerateItem.observed`` no grasp keeps them in
+    its fingers or palm; grasps across the other axis remain."""
+    _, pts, nrm = _can(radius=0.028, xy=(0.505, 0.0), seed=1)
+    _, real, _ = _can(radius=0.035, seed=2)
+    seen = real[real[:, 0] < 0.5]  # the half facing the camera (at -x)
+    seen_pb = convert.to_cloud(PointCloud(seen.astype(np.float32)))
+    (free,), _ = _generate(stub, _item(pts, nrm, max_grasps=40, seed=4))
+    (kept,), _ = _generate(stub, _item(pts, nrm, max_grasps=40, seed=4, observed=seen_pb))
+
+    def landing(grasps):
+        poses = np.stack([g.pose for g in grasps])
+        openings = np.array([min(g.width + 0.02, 0.078) for g in grasps])
+        coords = frame_coords(poses, seen)
+        return hits_gripper(
+            coords, openings, GRIPPERS["franka"], CollisionParams(inflation=0.0), min_points=3
+        )
+
+    assert landing(free).any()
+    assert kept and not landing(kept).any()
+    bad = seen.copy()
+    bad[0, 2] = np.inf
+    item = _item(pts, nrm, observed=convert.to_cloud(PointCloud(bad.astype(np.float32))))
+    code, msg = _code(stub, pb.GenerateRequest(items=[item]))
+    assert code == grpc.StatusCode.INVALID_ARGUMENT and "items[0].observed" in msg
+
+
 def test_mesh_and_partial_clouds(stub):
     mesh, pts, _ = _can()
     item = pb.GenerateItem(object_mesh=convert.to_mesh(mesh.vertices, mesh.faces), seed=5)

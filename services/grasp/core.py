@@ -10,7 +10,9 @@ Pipeline of ``GraspGenerator.generate``:
 2. antipodal proposals (``sampler.propose``), a cheap table pre-check with the guessed widths;
 3. the pads closed on the object's points (``sampler.close_pads``): recentred TCP, width;
 4. hard filters: width, the table (swept boxes' corners), the object itself (its points inside
-   the swept, inflated gripper boxes), the friction cone at the contacts;
+   the swept, inflated gripper boxes), the friction cone at the contacts; with a completed
+   shape, the object's observed points (``GraspRequest.observed``: 3 or more inside the swept
+   boxes at the commanded opening, uninflated: a finger would come down on what the camera saw);
 5. features and the scorer (``scorer``);
 6. in score order: pose NMS, then the rest of the scene (other objects' points inside the
    gripper boxes; the boxes inside the obstacles extruded down to the table), until
@@ -75,7 +77,7 @@ class GeneratorParams:
             height map): a single view misses the far and under sides of the other objects.
         heightmap_cell: the height map's cell size, m.
         observed_min_points: a grasp whose fingers or palm hold this many of the request's
-            ``observed`` points is dropped.
+            ``observed`` points is dropped; at most ``observed_max_points`` of them are checked.
     """
 
     sampler: SamplerParams = field(default_factory=SamplerParams)
@@ -95,6 +97,7 @@ class GeneratorParams:
     extrude_obstacles: bool = True
     heightmap_cell: float = 0.004
     observed_min_points: int = 3
+    observed_max_points: int = 4096
 
 
 @dataclass(frozen=True)
@@ -231,8 +234,8 @@ class GraspGenerator:
         lap("self_collision")
         if req.observed is not None and len(req.observed.points) and len(idx):
             seen = np.asarray(req.observed.points, dtype=float)
-            if len(seen) > sp.n_collide:
-                seen = seen[rng.choice(len(seen), sp.n_collide, replace=False)]
+            if len(seen) > p.observed_max_points:
+                seen = seen[rng.choice(len(seen), p.observed_max_points, replace=False)]
             # real points: no inflation (the pads' inner faces are exact anyway); a few stray
             # ones (a mask's edge pixels) do not veto a grasp
             hit = hits_gripper(
