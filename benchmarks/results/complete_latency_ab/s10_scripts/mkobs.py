@@ -1,14 +1,22 @@
-"""Build normal-clutter observations as bench complete does; save to npz per scene."""
-import sys, numpy as np
-sys.path.insert(0, "/work/main")
-from benchmarks.complete import observed_points, BASE_SEED, pool_depth, surface_samples, POINTS
-from scgrasp.objects import CATEGORIES
+"""Normal-clutter observations as bench complete builds them (its seeds), one .npz per scene.
+
+python mkobs.py 3     # 3 scenes per category -> /tmp/p10/<category>_<seed>.npz
+"""
+
+import sys
+
+import numpy as np
+
+from benchmarks.complete import BASE_SEED, POINTS, observed_points, pool_depth, surface_samples
 from scgrasp.errors import ScgraspError
+from scgrasp.objects import CATEGORIES
 from services.executor.config import ExecutorConfig
 from services.executor.core import Executor, ResetSpec
-ex = Executor(ExecutorConfig(split="test")); ex.warm_up()
+
+ex = Executor(ExecutorConfig(split="test"))
+ex.warm_up()
 per = int(sys.argv[1]) if len(sys.argv) > 1 else 3
-li = 1  # normal
+li = 1  # bench complete's level index of "normal"
 for ci, cat in enumerate(CATEGORIES):
     done, k = 0, -1
     while done < per:
@@ -19,12 +27,16 @@ for ci, cat in enumerate(CATEGORIES):
         except ScgraspError:
             continue
         done += 1
-        cap = ex.capture(); gt = ex.ground_truth()
+        cap = ex.capture()
+        gt = ex.ground_truth()
         t = next(o for o in cap.objects if o.is_target)
-        gt_pts = surface_samples(gt.meshes[t.id], POINTS, seed)
-        obs = observed_points(cap, t.segmentation_id)
         K = cap.frame.camera.intrinsics
-        np.savez(f"/tmp/p10/{cat}_{seed}.npz", obs=obs, cam=cap.frame.camera.camera_to_world,
-                 depth=pool_depth(cap.frame.depth, 4), gt=gt_pts,
-                 K=np.array([K.width, K.height, K.fx, K.fy, K.cx, K.cy], float))
-        print(cat, seed, len(obs))
+        np.savez(
+            f"/tmp/p10/{cat}_{seed}.npz",
+            obs=observed_points(cap, t.segmentation_id),
+            cam=cap.frame.camera.camera_to_world,
+            depth=pool_depth(cap.frame.depth, 4),
+            gt=surface_samples(gt.meshes[t.id], POINTS, seed),
+            K=np.array([K.width, K.height, K.fx, K.fy, K.cx, K.cy], float),
+        )
+        print(cat, seed)
