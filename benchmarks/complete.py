@@ -331,6 +331,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--rank-grid", type=int, default=d.rank_grid, help="seen-empty ranking grid")
     ap.add_argument(
+        "--band-cap-clamps",
+        type=float,
+        default=d.band_cap_clamps,
+        help="finer grid levels only within this many decoder clamps of the surface (0: no cap)",
+    )
+    ap.add_argument(
         "--no-reuse-rank-grid",
         action="store_true",
         help="evaluate the final grid's first level again after the refinement",
@@ -380,6 +386,7 @@ def main(argv: list[str] | None = None) -> int:
             resolution=a.resolution,
             thin_ratio=a.thin_ratio,
             rank_grid=a.rank_grid,
+            band_cap_clamps=a.band_cap_clamps,
             reuse_rank_grid=not a.no_reuse_rank_grid,
             seen_empty_scale=a.seen_empty_scale,
             sdf_precision=a.sdf_precision,
@@ -583,6 +590,7 @@ def main(argv: list[str] | None = None) -> int:
             "resolution": a.resolution,
             "thin_ratio": a.thin_ratio,
             "rank_grid": a.rank_grid,
+            "band_cap_clamps": a.band_cap_clamps,
             "reuse_rank_grid": not a.no_reuse_rank_grid,
             "seen_empty_scale": a.seen_empty_scale,
             "sdf_precision": a.sdf_precision,
