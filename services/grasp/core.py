@@ -245,7 +245,7 @@ class GraspGenerator:
                 replace(cp, inflation=0.0),
                 min_points=p.observed_min_points,
             )
-            timings["observed_dropped"] = float(hit.sum())
+            log.debug("grasp: %d candidates put a finger on the observed points", hit.sum())
             idx = idx[~hit]
             lap("observed_collision")
         if len(idx) == 0:
