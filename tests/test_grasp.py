@@ -239,34 +239,6 @@ def test_fingers_do_not_land_on_the_observed_points(stub):
     assert code == grpc.StatusCode.INVALID_ARGUMENT and "items[0].observed" in msg
 
 
-def test_pads_close_on_the_observed_points_too(stub):
-    """The same too-small completion: where the camera saw the can beyond a completed contact,
-    the contact moves out to the seen surface (``sampler.widen_to_seen``). Every grasp's pad
-    slab then holds its seen points between the contacts (a few strays aside), grasps are as
-    wide as the real can (70 mm, the completion 56 mm) and their TCPs sit nearer its real axis
-    along the closing direction than without the observed points."""
-    _, pts, nrm = _can(radius=0.028, xy=(0.505, 0.0), seed=1)
-    _, real, _ = _can(radius=0.035, seed=2)
-    seen = real[real[:, 0] < 0.5]
-    seen_pb = convert.to_cloud(PointCloud(seen.astype(np.float32)))
-    (free,), _ = _generate(stub, _item(pts, nrm, max_grasps=40, seed=4))
-    (kept,), _ = _generate(stub, _item(pts, nrm, max_grasps=40, seed=4, observed=seen_pb))
-    spec = GRIPPERS["franka"]
-    assert kept
-    for g in kept:
-        x, y, z = frame_coords(g.pose[None], seen)[:, 0]
-        slab = (z > spec.finger_tip_depth - 0.042) & (z < spec.finger_tip_depth)  # the pads
-        slab &= np.abs(y) < spec.finger_size[1] / 2
-        assert np.sum(slab & (np.abs(x) > g.width / 2 + 1e-4)) <= 4
-    assert np.median([g.width for g in free]) < 0.06
-    assert np.median([g.width for g in kept]) > 0.064
-
-    def off_axis(grasps):  # the real axis' (0.5, 0) offset from the TCP along the closing axis
-        return np.mean([abs((g.pose[:2, 3] - [0.5, 0.0]) @ g.pose[:2, 0]) for g in grasps]) * 1e3
-
-    assert off_axis(kept) < 0.6 * off_axis(free)
-
-
 def test_mesh_and_partial_clouds(stub):
     mesh, pts, _ = _can()
     item = pb.GenerateItem(object_mesh=convert.to_mesh(mesh.vertices, mesh.faces), seed=5)

@@ -9,14 +9,12 @@ Pipeline of ``GraspGenerator.generate``:
 1. the object's points and normals (``sampler.prepare_object``);
 2. antipodal proposals (``sampler.propose``), a cheap table pre-check with the guessed widths;
 3. the pads closed on the object's points (``sampler.close_pads``): recentred TCP, width;
-4. with a completed shape, the pads close on the object's observed points too
-   (``sampler.widen_to_seen``: a completion too small on a side the camera saw);
-5. hard filters: width, the table (swept boxes' corners), the object itself (its points inside
+4. hard filters: width, the table (swept boxes' corners), the object itself (its points inside
    the swept, inflated gripper boxes), the friction cone at the contacts; with a completed
    shape, the object's observed points (``GraspRequest.observed``: 3 or more inside the swept
    boxes at the commanded opening, uninflated: a finger would come down on what the camera saw);
-6. features and the scorer (``scorer``);
-7. in score order: pose NMS, then the rest of the scene (other objects' points inside the
+5. features and the scorer (``scorer``);
+6. in score order: pose NMS, then the rest of the scene (other objects' points inside the
    gripper boxes; the boxes inside the obstacles extruded down to the table), until
    ``max_grasps`` are kept, best first. Grasps with a gravity lever arm above ``max_lever`` come
    only when no nearer grasp survives (a long object held far from its centre swings out).
@@ -50,7 +48,6 @@ from services.grasp.sampler import (
     close_pads,
     prepare_object,
     propose,
-    widen_to_seen,
 )
 from services.grasp.scorer import FEATURES, HeuristicScorer, LogisticScorer, grasp_features
 
@@ -81,9 +78,6 @@ class GeneratorParams:
         heightmap_cell: the height map's cell size, m.
         observed_min_points: a grasp whose fingers or palm hold this many of the request's
             ``observed`` points is dropped; at most ``observed_max_points`` of them are checked.
-        observed_contacts: the pads also close on the ``observed`` points
-            (``sampler.widen_to_seen``): this many seen points beyond a completed contact move
-            it out to them (0: the completed shape alone).
     """
 
     sampler: SamplerParams = field(default_factory=SamplerParams)
@@ -104,7 +98,6 @@ class GeneratorParams:
     heightmap_cell: float = 0.004
     observed_min_points: int = 3
     observed_max_points: int = 4096
-    observed_contacts: int = 3
 
 
 @dataclass(frozen=True)
@@ -116,10 +109,9 @@ class GraspRequest:
         mesh: the object as a mesh (preferred over ``cloud`` when both are given).
         scene: everything else, for collision checks (may include the table and the object).
         observed: the object's own observed points when ``cloud`` / ``mesh`` is a completed
-            shape: the pads close on them too (``GeneratorParams.observed_contacts``), and
-            grasps whose opened, swept fingers or palm hold ``observed_min_points`` of them are
-            dropped (a completion too narrow on its hidden side puts the TCP off centre: a
-            finger comes down on the rim the camera saw).
+            shape: grasps whose opened, swept fingers or palm hold ``observed_min_points`` of
+            them are dropped (a completion too narrow on its hidden side puts the TCP off
+            centre: a finger comes down on the rim the camera saw).
         table: the support plane.
         gripper: a name of ``scgrasp.grippers.GRIPPERS``.
         max_grasps: at most this many grasps (0: the default).
@@ -224,16 +216,8 @@ class GraspGenerator:
             timings["total"] = time.perf_counter() - t0
             return empty
         closed = close_pads(obj, props.poses, gripper, sp)
-        lap("close")
-        seen = None
-        if req.observed is not None and len(req.observed.points):
-            seen = np.asarray(req.observed.points, dtype=float)
-            if len(seen) > p.observed_max_points:
-                seen = seen[rng.choice(len(seen), p.observed_max_points, replace=False)]
-            if p.observed_contacts > 0:
-                closed, _ = widen_to_seen(closed, seen, gripper, sp, p.observed_contacts)
-                lap("observed_widen")
         paired = props.paired[closed.index]
+        lap("close")
         openings = np.minimum(closed.widths + sp.open_margin, gripper.max_width)
         ok = table_ok(closed.poses, openings, gripper, req.table, cp)
         strong, weak = (
@@ -248,7 +232,10 @@ class GraspGenerator:
         hit = hits_gripper(frame_coords(closed.poses[idx], coll), openings[idx], gripper, cp)
         idx = idx[~hit]
         lap("self_collision")
-        if seen is not None and len(idx):
+        if req.observed is not None and len(req.observed.points) and len(idx):
+            seen = np.asarray(req.observed.points, dtype=float)
+            if len(seen) > p.observed_max_points:
+                seen = seen[rng.choice(len(seen), p.observed_max_points, replace=False)]
             # real points: no inflation (the pads' inner faces are exact anyway); a few stray
             # ones (a mask's edge pixels) do not veto a grasp
             hit = hits_gripper(

@@ -14,10 +14,7 @@ World frame throughout (metres, z up); grasp poses follow ``scgrasp.grippers`` (
 3. ``close_pads``: the pads close on the points between them (the finger's y extent and the pad's
    z extent): the first contacts are the extreme points along X; the TCP is recentred between
    them and the width is their distance; contact-normal alignment, pad coverage and contact
-   depth come from the points within a band of each contact;
-4. ``widen_to_seen`` (a completed shape with its observed points): where the camera saw the
-   object beyond a contact of the completed shape, that contact moves out to the seen points;
-   the TCP is recentred and the width grows.
+   depth come from the points within a band of each contact.
 """
 
 from __future__ import annotations
@@ -31,7 +28,7 @@ import trimesh
 
 from scgrasp.grippers import GripperSpec
 from scgrasp.types import PointCloud, TriMesh
-from services.grasp.collision import frame_coords, outer_dot
+from services.grasp.collision import outer_dot
 
 log = logging.getLogger(__name__)
 
@@ -347,73 +344,3 @@ def close_pads(
     depth = depth_sum / 2 / p.pad_length
     between = np.bincount(r, minlength=m) / len(pts)
     return Closed(idx, out, width[idx], align, cover, depth, between, counts.min(axis=1))
-
-
-def widen_to_seen(
-    closed: Closed,
-    seen: np.ndarray,
-    gripper: GripperSpec,
-    p: SamplerParams,
-    min_points: int = 3,
-    max_points: int = 1024,
-    chunk: int = 256,
-) -> tuple[Closed, np.ndarray]:
-    """The pads closed on the completed shape and the observed points together.
-
-    A completion too small on one side (its hidden side pulled in by the category's mean shape)
-    puts a contact inside the object where the camera saw its surface: a pad then reaches that
-    side late, pushes the object or tips it. The seen points of each candidate's pad slab (as
-    ``close_pads``) count as contacts too: the ``min_points``-th outermost one on each side (a
-    few stray pixels of a mask's edge do not count), if beyond the completed contact, replaces
-    it; the TCP is recentred between the contacts and the width is their distance. Contacts
-    only move out; alignment, coverage and depth keep the completed shape's values.
-
-    Args:
-        closed: ``close_pads`` output on the completed shape.
-        seen: (N, 3) observed points of the object, world.
-        min_points: seen points that make a contact.
-        max_points: at most this many seen points, evenly strided (a cloud in image order
-            thins out evenly).
-        chunk: candidates per dense pass.
-
-    Returns:
-        (the candidates that still fit the gripper, widened; (M,) bool over ``closed`` kept).
-    """
-    m = len(closed.poses)
-    pts = np.asarray(seen, dtype=np.float32)
-    pts = pts[:: max(1, -(-len(pts) // max_points))]
-    if m == 0 or len(pts) < max(min_points, 1) or min_points < 1:
-        return closed, np.ones(m, dtype=bool)
-    fy, tip = gripper.finger_size[1], gripper.finger_tip_depth
-    hi = np.empty(m)
-    lo = np.empty(m)
-    for a in range(0, m, chunk):
-        x, y, z = frame_coords(closed.poses[a : a + chunk], pts)
-        slab = (z > tip - p.pad_length) & (z < tip) & (np.abs(y) < fy / 2)
-        # a whole opening either way: recentring must not bring in points it left out
-        slab &= np.abs(x) < gripper.max_width
-        k = min_points - 1
-        # the k-th largest x on the +X side and the k-th smallest on the -X side (-inf / +inf:
-        # fewer than min_points seen points there)
-        hi[a : a + chunk] = -np.partition(np.where(slab, -x, np.inf), k, axis=1)[:, k]
-        lo[a : a + chunk] = np.partition(np.where(slab, x, np.inf), k, axis=1)[:, k]
-    half = closed.widths / 2
-    xmax = np.maximum(half, hi)
-    xmin = np.minimum(-half, lo)
-    width = xmax - xmin
-    keep = width < gripper.max_width - p.width_margin
-    idx = np.flatnonzero(keep)
-    shift = (xmax + xmin)[idx] / 2
-    poses = closed.poses[idx].copy()
-    poses[:, :3, 3] += shift[:, None] * poses[:, :3, 0]
-    out = Closed(
-        closed.index[idx],
-        poses,
-        width[idx],
-        closed.align[idx],
-        closed.coverage[idx],
-        closed.depth[idx],
-        closed.between[idx],
-        closed.band_count[idx],
-    )
-    return out, keep
