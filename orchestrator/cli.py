@@ -36,6 +36,16 @@ from scgrasp.types import Grasp
 
 CLUTTER = {"easy": pb.CLUTTER_EASY, "normal": pb.CLUTTER_NORMAL, "hard": pb.CLUTTER_HARD}
 OUTCOME = {v: k.removeprefix("OUTCOME_").lower() for k, v in pb.AttemptOutcome.items()}
+#: PlanGrasps' stages in pipeline order (others follow in the server's order, "total" last)
+STAGE_ORDER = ("segment", "complete", "scene_cloud", "grasp", "rank")
+
+
+def _stages(timings: dict[str, float]) -> str:
+    """The stage timings as "segment 205 ms, complete 1633 ms, ..., total 2130 ms"."""
+    keys = [k for k in STAGE_ORDER if k in timings]
+    keys += [k for k in timings if k not in keys and k != "total"]
+    keys += ["total"] if "total" in timings else []
+    return ", ".join(f"{k} {timings[k] * 1e3:.0f} ms" for k in keys)
 
 
 def _describe(o) -> str:
@@ -99,7 +109,7 @@ def pick(args: argparse.Namespace) -> int:
             f"({plan.category_confidence:.2f}), {plan.mask.sum()} mask pixels, "
             f"{len(plan.partial.points)} points"
         )
-        stages = ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in plan.timings.items())
+        stages = _stages(plan.timings)
         print(f"PlanGrasps: {stages}")
         lines = [
             f"prompt {prompt!r} -> {plan.category}; completion "
@@ -174,7 +184,7 @@ def _plan(args: argparse.Namespace, address: str, prompt: str, capture) -> int:
             seed=args.seed,
             timeout_s=120,
         )
-    stages = ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in plan.timings.items())
+    stages = _stages(plan.timings)
     print(
         f"prompt {prompt!r} -> category {plan.category} ({plan.category_confidence:.2f}), "
         f"{plan.mask.sum()} mask pixels, {len(plan.partial.points)} points"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -91,15 +92,18 @@ def pick_figure(
     if after_rgb is not None:
         ax.imshow(after_rgb)
         ax.set_title("after the pick")
-    ax.text(
-        0.02,
-        0.02,
-        "\n".join(outcome_lines),
-        transform=ax.transAxes,
-        fontsize=9,
-        color="white",
+    # the outcome under the panels, across the figure (long timing lines wrap)
+    lines = [w for line in outcome_lines for w in textwrap.wrap(line, 130) or [""]]
+    fig.text(
+        0.5,
+        0.012,
+        "\n".join(lines),
+        ha="center",
         va="bottom",
-        bbox=dict(facecolor="black", alpha=0.65),
+        multialignment="left",
+        fontsize=9,
+        family="monospace",
+        bbox=dict(facecolor="whitesmoke", edgecolor="grey", boxstyle="round,pad=0.4"),
     )
     if mask is not None and mask.any():  # zoom the shape and grasp panels on the target
         v, u = np.nonzero(mask)
@@ -111,7 +115,7 @@ def pick_figure(
     for a in axes.ravel():
         a.set_axis_off()
     fig.suptitle(title, fontsize=12)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.025 + 0.022 * len(lines), 1.0, 0.97))
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=90)
     plt.close(fig)
