@@ -442,8 +442,13 @@ def main(argv: list[str] | None = None) -> int:
         )
 
     rows, examples, latency, batch_obs, skipped = [], {}, [], {}, []
-    for li, level in enumerate(levels):
-        for ci, cat in enumerate(cats):
+    # scene seeds by the level's and category's place in the full lists, so that a run on a
+    # subset (--levels normal, --categories can) gets the full run's scenes
+    order = [*CATEGORIES, *(c for c in cats if c not in CATEGORIES)]
+    for level in levels:
+        li = LEVELS.index(level) if level in LEVELS else len(LEVELS) + levels.index(level)
+        for cat in cats:
+            ci = order.index(cat)
             completer = completers.get(cat)
             done, k = 0, -1
             while done < a.per_category and k < 3 * a.per_category:
