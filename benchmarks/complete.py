@@ -368,6 +368,8 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(a.threads)
     levels = [s for s in a.levels.split(",") if s]
+    if unknown := [lv for lv in levels if lv not in LEVELS]:
+        ap.error(f"--levels: unknown {unknown}; known: {list(LEVELS)}")
     cats = [s for s in a.categories.split(",") if s]
     registry = ModelRegistry(
         a.checkpoints,
@@ -446,7 +448,7 @@ def main(argv: list[str] | None = None) -> int:
     # subset (--levels normal, --categories can) gets the full run's scenes
     order = [*CATEGORIES, *(c for c in cats if c not in CATEGORIES)]
     for level in levels:
-        li = LEVELS.index(level) if level in LEVELS else len(LEVELS) + levels.index(level)
+        li = LEVELS.index(level)
         for cat in cats:
             ci = order.index(cat)
             completer = completers.get(cat)
