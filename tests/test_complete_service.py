@@ -443,3 +443,42 @@ def test_thin_walled_shape_is_meshed_one_level_finer():
             assert comp.complete([obs], resolution=65)[0].metadata["grid_levels"][-1] == 65
             assert r.metadata["thin_level_queries"] > 0
     assert levels == {"bowl": 129, "apple": 65}
+
+
+def test_pruned_ranking_chooses_as_the_full_ranking():
+    """``rank_prune``: the seen-empty grid only for hypotheses that can still win. The same
+    hypothesis and mesh as with every hypothesis evaluated, on views with the scene depth; a
+    skipped one reports its upper bound (below the chosen score) and no seen-empty fraction."""
+    from dataclasses import replace
+
+    from scgrasp.geometry import pool_depth
+    from services.complete.inference import Completer, Observation
+    from services.complete.registry import ModelRegistry
+
+    registry = ModelRegistry(DEFAULT_CHECKPOINTS)
+    k = CameraIntrinsics()
+    table = trimesh.creation.box((2.0, 2.0, 0.02))
+    table.apply_translation((0.0, 0.0, -0.01))
+    skipped = 0
+    for category in ("apple", "box"):  # box seed 1: two of its four skipped (measured)
+        pts, cam, gt = fixed_view(category)
+        depth = pool_depth(_depth_image([gt, table], cam, k), 4)
+        on = registry.get(category)
+        assert on.config.rank_prune
+        off = Completer(on.model, on.metadata, replace(on.config, rank_prune=False))
+        for seed in range(3):
+            obs = Observation(pts, cam, seed=seed, depth=depth, intrinsics=k)
+            a, b = on.complete([obs])[0], off.complete([obs])[0]
+            assert [h.chosen for h in a.hypotheses] == [h.chosen for h in b.hypotheses]
+            np.testing.assert_array_equal(a.vertices, b.vertices)
+            best = next(h for h in a.hypotheses if h.chosen)
+            assert not best.score_is_bound
+            assert not any(h.score_is_bound for h in b.hypotheses)
+            for ha, hb in zip(a.hypotheses, b.hypotheses, strict=True):
+                if ha.score_is_bound:
+                    skipped += 1
+                    assert ha.seen_empty_fraction == 0.0
+                    assert hb.score <= ha.score <= best.score
+                else:
+                    assert ha.score == pytest.approx(hb.score, rel=1e-9)
+    assert skipped > 0

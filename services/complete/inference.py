@@ -16,7 +16,10 @@ the camera pose, the table plane) ``Completer.complete`` does, per item:
    (``free_space_violation`` = fraction of probes ``p - d u`` along each camera ray ``u`` at the
    ``probe_offsets_m`` in front of observed points ``p`` with SDF < 0).
    ``score = exp(-(surface_error_m / surface_scale_m + free_space_violation / free_scale))``,
-   in (0, 1], higher is better; the best is chosen.
+   in (0, 1], higher is better; with the scene depth times ``exp(-seen_empty_fraction /
+   seen_empty_scale)`` (its volume on a ``rank_grid``^3 grid the camera saw empty), evaluated
+   best-first and only while a hypothesis can still win (``rank_prune``: the same choice, about
+   half the grids); the best is chosen.
 4. **Surface**: the chosen hypothesis' SDF on a ``coarse_resolution``^3 grid (33) over the cube,
    refined ``refine``x (65^3) within 1.5 coarse cells of the surface (and within the decoder's
    training clamp, ``band_cap_clamps``); **carved**: inside grid
@@ -105,6 +108,9 @@ class InferenceConfig:
     # rank_grid^3 grid) that the camera saw empty, exp(-fraction / seen_empty_scale)
     seen_empty_scale: float = 0.1
     rank_grid: int = 17
+    # the seen-empty grid only for hypotheses whose score without that penalty can still beat
+    # the best one's with it (the same choice; ~half the 17^3 ranking grids skipped)
+    rank_prune: bool = True
     # the chosen hypothesis' ranking grid is the first level of its final grid (not evaluated
     # again after the refinement: the next level's band covers the refinement's small change)
     reuse_rank_grid: bool = True
@@ -196,6 +202,9 @@ class HypothesisScore:
     score: float
     chosen: bool = False
     seen_empty_fraction: float = 0.0  # of its volume (a 17^3 grid), with the scene depth
+    # not evaluated (``InferenceConfig.rank_prune``): ``score`` is the upper bound without the
+    # seen-empty penalty, and it is below the chosen one's
+    score_is_bound: bool = False
 
 
 @dataclass
@@ -600,8 +609,7 @@ class Completer:
             self.model, planes, g, torch.as_tensor(pad, dtype=torch.float32), dtype=self.sdf_dtype
         )
         sdf = sdf.numpy()
-        seen_empty = self._seen_empty(items, planes, g)
-        out, row = [], 0
+        out, row, todo = [], 0, []
         for it, ns in zip(items, n_surf, strict=True):
             nq = ns + min(cfg.probe_points, len(it.partial)) * len(cfg.probe_offsets_m)
             scores = []
@@ -609,39 +617,88 @@ class Completer:
                 s = sdf[row, :nq]
                 err = float(np.abs(s[:ns]).mean())
                 viol = float((s[ns:] < 0).mean())
-                se = float(seen_empty[row])
-                penalty = se / cfg.seen_empty_scale if cfg.seen_empty_scale > 0 else 0.0
-                sc = math.exp(-(err / cfg.surface_scale_m + viol / cfg.free_scale + penalty))
-                scores.append(HypothesisScore(err, viol, sc, seen_empty_fraction=se))
+                sc = math.exp(-(err / cfg.surface_scale_m + viol / cfg.free_scale))
+                scores.append(HypothesisScore(err, viol, sc))
                 row += 1
-            best = int(np.argmax([h.score for h in scores]))
-            scores[best].chosen = True
             out.append(scores)
-        return out
-
-    def _seen_empty(self, items: list[_Item], planes: torch.Tensor, g: torch.Tensor) -> np.ndarray:
-        """(M,) per hypothesis (rows as ``planes``) the fraction of its inside points on a
-        ``rank_grid``^3 grid that its item's camera saw empty (0 for items without depth).
-        Those points (canonical) are kept per item and hypothesis in ``_Item.seen_empty``."""
-        cfg = self.config
-        out = np.zeros(len(planes))
-        rows, row = [], 0
-        for it in items:
             it.seen_empty = [np.zeros((0, 3))] * it.hyps
             it.rank_grids = [None] * it.hyps
-            if it.obs.depth is not None and it.obs.intrinsics is not None:
-                rows.extend((row + k, k, it) for k in range(it.hyps))
-            row += it.hyps
-        if not rows or not cfg.carve:
-            return out
+            if it.obs.depth is not None and it.obs.intrinsics is not None and cfg.carve:
+                todo.append(len(out) - 1)
+        self._rank_seen_empty(items, out, todo, planes, g)
+        for scores in out:
+            best = int(np.argmax([h.score for h in scores]))
+            scores[best].chosen = True
+        return out
+
+    def _rank_seen_empty(
+        self,
+        items: list[_Item],
+        scores: list[list[HypothesisScore]],
+        todo: list[int],
+        planes: torch.Tensor,
+        g: torch.Tensor,
+    ) -> None:
+        """The seen-empty penalty of the hypotheses of the items ``todo`` (indices of those
+        with the scene depth), in place: ``score *= exp(-seen_empty_fraction /
+        seen_empty_scale)``.
+
+        The penalty only lowers a score, so (``rank_prune``) each item's hypotheses are
+        evaluated in descending order of their score without it, and one whose unpenalised
+        score cannot beat the best penalised score so far is not evaluated at all (its score
+        stays that upper bound, ``HypothesisScore.score_is_bound``): the same hypothesis is
+        chosen as when every one is evaluated. Each round evaluates the next hypothesis of
+        every item still open, in one batch (without ``rank_prune``: all in one round)."""
+        cfg = self.config
+        start = np.cumsum([0] + [it.hyps for it in items])
+        queue = {
+            i: sorted(range(items[i].hyps), key=lambda k, i=i: -scores[i][k].score) for i in todo
+        }
+        best = {i: (-1.0, -1) for i in todo}  # (penalised score, hypothesis) so far
+        while True:
+            rows = []  # (row of planes, hypothesis, item index)
+            for i in todo:
+                sc, q = scores[i], queue[i]
+                while q:
+                    k = q[0]
+                    b, bk = best[i]
+                    if cfg.rank_prune and (sc[k].score < b or (sc[k].score == b and k > bk)):
+                        for j in q:  # sorted: none of the rest can beat the best either
+                            sc[j].score_is_bound = True
+                        q.clear()
+                        break
+                    rows.append((int(start[i]) + k, k, i))
+                    q.pop(0)
+                    if cfg.rank_prune:
+                        break
+            if not rows:
+                return
+            fractions = self._seen_empty([(r, k, items[i]) for r, k, i in rows], planes, g)
+            for (_, k, i), se in zip(rows, fractions, strict=True):
+                h = scores[i][k]
+                h.seen_empty_fraction = se
+                if cfg.seen_empty_scale > 0:
+                    h.score *= math.exp(-se / cfg.seen_empty_scale)
+                if h.score > best[i][0] or (h.score == best[i][0] and k < best[i][1]):
+                    best[i] = (h.score, k)
+
+    def _seen_empty(
+        self, rows: list[tuple[int, int, _Item]], planes: torch.Tensor, g: torch.Tensor
+    ) -> list[float]:
+        """Per (row of ``planes``, hypothesis, item) the fraction of the hypothesis' inside
+        points on a ``rank_grid``^3 grid that its item's camera saw empty. Those points
+        (canonical) go to ``_Item.seen_empty[k]``, the grid to ``_Item.rank_grids[k]``."""
+        cfg = self.config
         sel = torch.tensor([r for r, _, _ in rows])
         grids, origin, spacing, _ = multilevel_sdf_grids(
             self.model, planes[sel], g[sel], [cfg.rank_grid], dtype=self.sdf_dtype
         )
-        for (r, k, it), grid in zip(rows, grids, strict=True):
+        out = []
+        for (_, k, it), grid in zip(rows, grids, strict=True):
             it.rank_grids[k] = torch.from_numpy(grid)
             pts = origin + spacing * np.argwhere(grid < 0)
             if len(pts) == 0:
+                out.append(0.0)
                 continue
             free = observed_free(
                 transform(it.world_from_canonical, pts),
@@ -651,7 +708,7 @@ class Completer:
                 cfg.carve_margin_m,
                 cfg.carve_guard_px,
             )
-            out[r] = float(free.mean())
+            out.append(float(free.mean()))
             it.seen_empty[k] = pts[free]
         return out
 

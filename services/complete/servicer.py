@@ -92,6 +92,7 @@ def result_pb(r: CompletionResult) -> pb.CompleteResult:
             free_space_violation=h.free_space_violation,
             chosen=h.chosen,
             seen_empty_fraction=h.seen_empty_fraction,
+            score_is_bound=h.score_is_bound,
         )
         for h in r.hypotheses
     )

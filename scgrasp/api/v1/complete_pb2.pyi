@@ -34,18 +34,20 @@ class CompleteRequest(_message.Message):
     def __init__(self, category: _Optional[str] = ..., items: _Optional[_Iterable[_Union[CompleteItem, _Mapping]]] = ..., resolution: _Optional[int] = ...) -> None: ...
 
 class Hypothesis(_message.Message):
-    __slots__ = ("score", "surface_error_m", "free_space_violation", "chosen", "seen_empty_fraction")
+    __slots__ = ("score", "surface_error_m", "free_space_violation", "chosen", "seen_empty_fraction", "score_is_bound")
     SCORE_FIELD_NUMBER: _ClassVar[int]
     SURFACE_ERROR_M_FIELD_NUMBER: _ClassVar[int]
     FREE_SPACE_VIOLATION_FIELD_NUMBER: _ClassVar[int]
     CHOSEN_FIELD_NUMBER: _ClassVar[int]
     SEEN_EMPTY_FRACTION_FIELD_NUMBER: _ClassVar[int]
+    SCORE_IS_BOUND_FIELD_NUMBER: _ClassVar[int]
     score: float
     surface_error_m: float
     free_space_violation: float
     chosen: bool
     seen_empty_fraction: float
-    def __init__(self, score: _Optional[float] = ..., surface_error_m: _Optional[float] = ..., free_space_violation: _Optional[float] = ..., chosen: _Optional[bool] = ..., seen_empty_fraction: _Optional[float] = ...) -> None: ...
+    score_is_bound: bool
+    def __init__(self, score: _Optional[float] = ..., surface_error_m: _Optional[float] = ..., free_space_violation: _Optional[float] = ..., chosen: _Optional[bool] = ..., seen_empty_fraction: _Optional[float] = ..., score_is_bound: _Optional[bool] = ...) -> None: ...
 
 class CompleteResult(_message.Message):
     __slots__ = ("mesh", "surface", "hypotheses", "object_to_world", "error", "timings")
