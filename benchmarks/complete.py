@@ -342,6 +342,11 @@ def main(argv: list[str] | None = None) -> int:
         help="evaluate the final grid's first level again after the refinement",
     )
     ap.add_argument(
+        "--no-rank-prune",
+        action="store_true",
+        help="evaluate every hypothesis' seen-empty grid (the same choice, slower)",
+    )
+    ap.add_argument(
         "--seen-empty-scale",
         type=float,
         default=d.seen_empty_scale,
@@ -390,6 +395,7 @@ def main(argv: list[str] | None = None) -> int:
             rank_grid=a.rank_grid,
             band_cap_clamps=a.band_cap_clamps,
             reuse_rank_grid=not a.no_reuse_rank_grid,
+            rank_prune=not a.no_rank_prune,
             seen_empty_scale=a.seen_empty_scale,
             sdf_precision=a.sdf_precision,
         ),
@@ -599,6 +605,7 @@ def main(argv: list[str] | None = None) -> int:
             "rank_grid": a.rank_grid,
             "band_cap_clamps": a.band_cap_clamps,
             "reuse_rank_grid": not a.no_reuse_rank_grid,
+            "rank_prune": not a.no_rank_prune,
             "seen_empty_scale": a.seen_empty_scale,
             "sdf_precision": a.sdf_precision,
             "sdf_dtype": str(next(iter(completers.values())).sdf_dtype) if completers else None,
