@@ -21,7 +21,10 @@ metrics); ``--cores`` is that stack's CPU count.
 Then an overload phase against the batching stack: a burst of clients, all at once, far more
 than the queues (``max_queue`` per stage) and the orchestrator (``max_concurrent_rpcs``) hold;
 the rejected ones must be answered RESOURCE_EXHAUSTED fast (reported: how many, and their
-latency p50/p99/max), the accepted ones still complete.
+latency p50/p99/max), the accepted ones still complete. It runs once per
+``--overload-processes`` value (default 1, then 4): the same clients as threads of one
+load-generator process, then of four (one GIL per 48 clients instead of per 192; the last is
+the headline).
 """
 
 from __future__ import annotations
@@ -228,28 +231,36 @@ def run_level(
     timeout_s,
     backoff_s=0.0,
     per_client_channels=True,
+    processes=1,
 ) -> dict:
+    """``concurrency`` clients for ``seconds`` after ``warmup_s``, as threads of ``processes``
+    load-generator processes (the clients split evenly between them)."""
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    args = (
-        target.address,
-        request_bytes,
-        concurrency,
-        seconds,
-        warmup_s,
-        timeout_s,
-        q,
-        backoff_s,
-        per_client_channels,
-    )
-    p = ctx.Process(target=_client_worker, args=args)
-    p.start()
+    procs = []
+    for k in range(processes):
+        n = concurrency // processes + (1 if k < concurrency % processes else 0)
+        args = (
+            target.address,
+            request_bytes,
+            n,
+            seconds,
+            warmup_s,
+            timeout_s,
+            q,
+            backoff_s,
+            per_client_channels,
+        )
+        procs.append(ctx.Process(target=_client_worker, args=args))
+    for p in procs:
+        p.start()
     time.sleep(warmup_s)
     before_m = _metrics(target.metrics_url)
     cpu0, wall0 = target.cpu_seconds(), time.monotonic()
-    results = q.get()
+    results = [r for _ in procs for r in q.get()]
     cpu1, wall1 = target.cpu_seconds(), time.monotonic()
-    p.join()
+    for p in procs:
+        p.join()
     after_m = _metrics(target.metrics_url)
     ok = [r for r in results if r[2] == "OK"]
     lat = [1e3 * (r[1] - r[0]) for r in ok]
@@ -315,17 +326,28 @@ def overload(
     timeout_s: float,
     request_bytes,
     per_client_channels: bool = True,
+    processes: int = 1,
 ) -> dict:
     """More clients than the stack holds (the stage queues, ``max_queue`` each, and the
     orchestrator's ``max_concurrent_rpcs``), each sending again at once after an answer and 1 s
-    after a rejection: how fast RESOURCE_EXHAUSTED comes while the stack is full."""
+    after a rejection: how fast RESOURCE_EXHAUSTED comes while the stack is full. The clients
+    are threads of ``processes`` load-generator processes."""
     target = start(True)
     try:
         row = run_level(
-            target, request_bytes, clients, seconds, warmup_s, timeout_s, 1.0, per_client_channels
+            target,
+            request_bytes,
+            clients,
+            seconds,
+            warmup_s,
+            timeout_s,
+            1.0,
+            per_client_channels,
+            processes,
         )
     finally:
         target.stop()
+    row["generator_processes"] = processes
     results = row.pop("results")
     rejected = [1e3 * (r[1] - r[0]) for r in results if r[2] == "RESOURCE_EXHAUSTED"]
     row["rejected_latency_ms"] = {
@@ -337,7 +359,8 @@ def overload(
     )[:5]
     rl = row["rejected_latency_ms"]
     print(
-        f"overload c={clients}: codes {row['status_codes']}, rejected p50 {rl['p50']:.1f} ms, "
+        f"overload c={clients} ({processes} generator processes): codes {row['status_codes']}, "
+        f"rejected p50 {rl['p50']:.1f} ms, "
         f"p99 {rl['p99']:.1f}, max {rl['max']:.1f}",
         flush=True,
     )
@@ -412,6 +435,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cores", type=int, default=os.cpu_count() or 1, help="the stack's CPUs")
     ap.add_argument("--overload", type=int, default=192, help="overload clients (0: skip)")
     ap.add_argument(
+        "--overload-processes",
+        default="1,4",
+        help="the overload phase once per value: its clients as threads of this many "
+        "load-generator processes (192 Python threads in one process share one GIL, which "
+        "delays each client's own handling of its answer); the headline is the last",
+    )
+    ap.add_argument(
         "--frame-encoding",
         default="png",
         choices=FRAME_ENCODINGS,
@@ -452,11 +482,11 @@ def main(argv: list[str] | None = None) -> int:
         rows += sweep(
             start, batching, levels, args.seconds, args.warmup, args.timeout, request, per_client
         )
-    burst = (
-        overload(start, args.overload, args.seconds, args.warmup, args.timeout, request, True)
-        if args.overload
-        else None
-    )
+    bursts = [
+        overload(start, args.overload, args.seconds, args.warmup, args.timeout, request, True, n)
+        for n in ([int(v) for v in args.overload_processes.split(",")] if args.overload else [])
+    ]
+    burst = bursts[-1] if bursts else None
 
     def at(batching, c):
         return next((r for r in rows if r["batching"] == batching and r["concurrency"] == c), None)
@@ -498,6 +528,9 @@ def main(argv: list[str] | None = None) -> int:
         else float("nan"),
         "overload": burst,
         "overload_rejected_ms_p99": burst["rejected_latency_ms"]["p99"] if burst else None,
+        "overload_by_generator_processes": {
+            str(b["generator_processes"]): b["rejected_latency_ms"] for b in bursts
+        },
         "levels": rows,
     }
     lines = [
@@ -525,13 +558,14 @@ def main(argv: list[str] | None = None) -> int:
         f"batching on/off {data['batching_on_over_off']:.2f}, mean batch "
         f"{data['mean_batch_size_c16']:.2f}\n\n" + "\n".join(lines) + "\n"
     )
-    if burst:
-        rl = burst["rejected_latency_ms"]
+    for b in bursts:
+        rl = b["rejected_latency_ms"]
         md += (
-            f"\nOverload: {burst['concurrency']} clients (1 s back-off after a rejection): "
-            f"{burst['status_codes']}, {burst['rps']:.2f} rps served; RESOURCE_EXHAUSTED in "
+            f"\nOverload: {b['concurrency']} clients (1 s back-off after a rejection) as threads "
+            f"of {b['generator_processes']} load-generator process(es): "
+            f"{b['status_codes']}, {b['rps']:.2f} rps served; RESOURCE_EXHAUSTED in "
             f"p50 {rl['p50']:.1f} ms, p99 {rl['p99']:.1f} ms, max {rl['max']:.1f} ms "
-            f"({'; '.join(burst['rejection_messages'])}).\n"
+            f"({'; '.join(b['rejection_messages'])}).\n"
         )
     path = write_results(args.name, data, md)
     _plot(rows, cpu_limit, path.with_suffix(".png"))
