@@ -658,19 +658,19 @@ class Completer:
         while True:
             rows = []  # (row of planes, hypothesis, item index)
             for i in todo:
-                sc, q = scores[i], queue[i]
-                while q:
-                    k = q[0]
-                    b, bk = best[i]
-                    if cfg.rank_prune and (sc[k].score < b or (sc[k].score == b and k > bk)):
-                        for j in q:  # sorted: none of the rest can beat the best either
-                            sc[j].score_is_bound = True
-                        q.clear()
-                        break
-                    rows.append((int(start[i]) + k, k, i))
-                    q.pop(0)
-                    if cfg.rank_prune:
-                        break
+                sc, q, (b, bk) = scores[i], queue[i], best[i]
+                # argmax keeps the first of equal scores: an equal bound later in order loses
+                if (
+                    cfg.rank_prune
+                    and q
+                    and (sc[q[0]].score < b or (sc[q[0]].score == b and q[0] > bk))
+                ):
+                    for j in q:  # sorted: none of the rest can beat the best either
+                        sc[j].score_is_bound = True
+                    q.clear()
+                take = q[:1] if cfg.rank_prune else list(q)
+                del q[: len(take)]
+                rows.extend((int(start[i]) + k, k, i) for k in take)
             if not rows:
                 return
             fractions = self._seen_empty([(r, k, items[i]) for r, k, i in rows], planes, g)
