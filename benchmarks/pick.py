@@ -8,7 +8,8 @@ on the same scenes: success per category and on average.
 
 A trial succeeds when the executed grasp holds the PROMPTED object for 5 s after the lift (or
 another object the prompt describes as well: the same colour and label, e.g. two green apples).
-A scene the executor cannot build at the trial's clutter level is redrawn (seed + 500, + 1000).
+A scene the executor cannot build at the trial's clutter level, or one whose prompted object is
+hidden (under 5 % visible), is redrawn (seed + 500, + 1000).
 Each scene is built twice from its seed, once per mode, so both modes see the same scene.
 """
 
@@ -35,11 +36,42 @@ LAYOUT_OF = {"can": "A", "box": "A", "hammer": "B", "bowl": "B", "apple": "B", "
 OUTCOME = {v: k.removeprefix("OUTCOME_").lower() for k, v in epb.AttemptOutcome.items()}
 BASE_SEED = 1_300_000  # the procedural test split
 REDRAWS, REDRAW_STRIDE = 2, 500  # an unbuildable scene: seed + 500, + 1000 (k < 500 per category)
+MIN_VISIBLE = 0.05  # a prompted object less visible than this: the scene is redrawn
 
 
 def settings_for(category: str, k: int) -> tuple[str, str]:
     """(layout, clutter) of a category's k-th trial: random normal, random hard, its layout."""
     return [("random", "normal"), ("random", "hard"), (LAYOUT_OF[category], "normal")][k % 3]
+
+
+def reset_scene(ex, category: str, seed: int, layout: str, clutter: str):
+    """Build a trial's scene in the executor: (scene, target, scene seed, why), scene None when
+    no draw worked (why says the executor's last reason). A draw is redrawn (seed + 500,
+    + 1000) when the executor cannot reach the clutter band with its objects, or when the
+    prompted object is hidden (below ``MIN_VISIBLE`` of it visible: layout B's apple behind
+    its cereal box, say; the clutter band holds for the layout's primary target only)."""
+    why = ""
+    for j in range(REDRAWS + 1):
+        req = epb.ResetRequest(
+            seed=seed + REDRAW_STRIDE * j,
+            layout=layout,
+            clutter=CLUTTER[clutter],
+            depth_noise=True,
+        )
+        if layout == "random":
+            req.target_category = category
+        try:
+            scene = ex.Reset(req, timeout=120).scene
+        except grpc.RpcError as e:
+            why = e.details()
+            continue
+        cands = [o for o in scene.objects if o.category == category]
+        target = next((o for o in cands if o.is_target), cands[0] if cands else None)
+        if target is not None and target.visible_fraction < MIN_VISIBLE:
+            why = f"the {category} is {target.visible_fraction:.0%} visible"
+            continue
+        return scene, target, req.seed, ""
+    return None, None, None, why
 
 
 def run_trial(
@@ -60,27 +92,10 @@ def run_trial(
         "clutter": clutter,
         "completion": completion,
     }
-    scene, why = None, ""
-    # a clutter band no placement of these objects reaches: the next scenes of this trial
-    for j in range(REDRAWS + 1):
-        req = epb.ResetRequest(
-            seed=seed + REDRAW_STRIDE * j,
-            layout=layout,
-            clutter=CLUTTER[clutter],
-            depth_noise=True,
-        )
-        if layout == "random":
-            req.target_category = category
-        try:
-            scene = ex.Reset(req, timeout=120).scene
-            row["scene_seed"] = req.seed
-            break
-        except grpc.RpcError as e:
-            why = e.details()
+    scene, target, scene_seed, why = reset_scene(ex, category, seed, layout, clutter)
     if scene is None:
         return {**row, "success": False, "outcome": "scene_unbuildable", "detail": why}
-    cands = [o for o in scene.objects if o.category == category]
-    target = next((o for o in cands if o.is_target), cands[0] if cands else None)
+    row["scene_seed"] = scene_seed
     if target is None:
         return {**row, "success": False, "outcome": "no_target_in_scene"}
     prompt = f"{target.color_name} {target.label}"

@@ -3,6 +3,7 @@ latency per frame and per batch of 8, through a real segment server on a loopbac
 
     python -m benchmarks segment [--scenes N] [--objects DIR] [--seed S] [--out DIR]
     python -m benchmarks.segment --train-classifier 1200  # refit category_model.pt (~20 min)
+    python -m benchmarks.segment --train-labels 800       # fit label_model.pt (~16 min)
 
 Scenes: executor scenes (``SceneBuilder``, depth noise on) cycling layout A (pringles can or
 wooden block as the primary target), B (hammer, bowl, apple or bottle) and random; objects from
@@ -16,6 +17,7 @@ answer is no instance, and ``absent_rejection`` is how often segment gives it.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import time
 from pathlib import Path
@@ -103,7 +105,9 @@ def _overlay(rgb: np.ndarray, pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
     return img.astype(np.uint8)
 
 
-def run(n_scenes: int, objects: str | None, seed0: int, out_dir=RESULTS) -> dict:
+def run(
+    n_scenes: int, objects: str | None, seed0: int, out_dir=RESULTS, kind_words: bool = True
+) -> dict:
     import grpc
 
     from scgrasp import convert
@@ -119,7 +123,8 @@ def run(n_scenes: int, objects: str | None, seed0: int, out_dir=RESULTS) -> dict
 
     world, cam = World(), Camera()
     builder = SceneBuilder(world, cam, source=catalog_source(open_catalog(objects, "test")))
-    handle = start(SegmentConfig(server=ServerConfig(port=0)), block_until_ready=True)
+    config = SegmentConfig(server=ServerConfig(port=0), kind_words=kind_words)
+    handle = start(config, block_until_ready=True)
     ch = grpc.insecure_channel(handle.address, options=channel_options(256 * 1024 * 1024))
     stub = segment_pb2_grpc.SegmentServiceStub(ch)
     per_level, samples, rows = {}, {}, []
@@ -236,6 +241,7 @@ def run(n_scenes: int, objects: str | None, seed0: int, out_dir=RESULTS) -> dict
             "seed": seed0,
             "depth_noise": True,
             "resolution": "640x480",
+            "kind_words": kind_words,
         },
         **summary_keys(per_level, lat),
         "levels": per_level,
@@ -314,12 +320,12 @@ def _save_png(samples: dict, path) -> None:
     plt.close(fig)
 
 
-def train_classifier(n_scenes: int, seed0: int = 500_000) -> dict:
+def training_regions(n_scenes: int, seed0: int = 500_000) -> tuple[np.ndarray, list, list]:
     """Render ``n_scenes`` executor scenes of *train*-split procedural objects, describe every
     object's ground-truth mask and every region the segmenter itself proposes (labelled with the
-    object it mostly covers, kept when IoU >= 0.5: the masks the classifier will see in
-    clutter, cut by occluders), and refit the category MLP (``category_model.pt``)."""
-    from scgrasp.objects import CATEGORIES, open_catalog
+    object it mostly covers, kept when IoU >= 0.5: the masks the classifiers will see in
+    clutter, cut by occluders): ((N, F) features, N categories, N labels)."""
+    from scgrasp.objects import open_catalog
     from services.executor.camera import Camera
     from services.executor.scene import (
         SceneBuilder,
@@ -330,13 +336,12 @@ def train_classifier(n_scenes: int, seed0: int = 500_000) -> dict:
     )
     from services.executor.world import World
     from services.segment.backends import GeometricBackend, _world_points, make_proposal
-    from services.segment.category_model import train
     from services.segment.grounding import srgb_to_lab
 
     world, cam = World(), Camera()
     builder = SceneBuilder(world, cam, source=catalog_source(open_catalog(None, "train")))
     backend = GeometricBackend()
-    feats, labels = [], []
+    feats, cats, labels = [], [], []
     t0 = time.monotonic()
     for i in range(n_scenes):
         if i % 25 == 0:
@@ -360,7 +365,8 @@ def train_classifier(n_scenes: int, seed0: int = 500_000) -> dict:
             p = make_proposal(fr, m, pts, lab)
             if p is not None:
                 feats.append(p.features)
-                labels.append(CATEGORIES.index(o.category))
+                cats.append(o.category)
+                labels.append(o.label)
         by_body = {o.body: o for o in scene.objects}
         for p in backend.propose(fr):
             ids, counts = np.unique(seg[p.mask], return_counts=True)
@@ -370,9 +376,37 @@ def train_classifier(n_scenes: int, seed0: int = 500_000) -> dict:
             gt = seg == body
             if (p.mask & gt).sum() / max((p.mask | gt).sum(), 1) >= 0.5:
                 feats.append(p.features)
-                labels.append(CATEGORIES.index(by_body[body].category))
+                cats.append(by_body[body].category)
+                labels.append(by_body[body].label)
     world.close()
-    return train(np.array(feats), np.array(labels), hidden=32, epochs=800, weight_decay=1e-3)
+    return np.array(feats), cats, labels
+
+
+def train_classifier(n_scenes: int, seed0: int = 500_000) -> dict:
+    """Refit the category MLP (``category_model.pt``) on ``training_regions``."""
+    from scgrasp.objects import CATEGORIES
+    from services.segment.category_model import train
+
+    feats, cats, _ = training_regions(n_scenes, seed0)
+    y = np.array([CATEGORIES.index(c) for c in cats])
+    return train(feats, y, hidden=32, epochs=800, weight_decay=1e-3)
+
+
+def train_labels(n_scenes: int, seed0: int = 500_000) -> dict:
+    """Fit the kind-of-object MLP (``label_model.pt``: one output per family label, e.g.
+    "hammer/claw hammer") on ``training_regions``; grounding renormalises it over the named
+    category's labels (``LabelClassifier``)."""
+    from services.segment.category_model import LABEL_MODEL_PATH, train
+
+    feats, cats, labels = training_regions(n_scenes, seed0)
+    names = [f"{c}/{lbl}" for c, lbl in zip(cats, labels, strict=True)]
+    classes = tuple(sorted(set(names)))
+    y = np.array([classes.index(n) for n in names])
+    counts = {c: names.count(c) for c in classes}
+    report = train(
+        feats, y, LABEL_MODEL_PATH, hidden=48, epochs=1500, weight_decay=1e-3, classes=classes
+    )
+    return {**report, "regions": len(y), "per_label": counts}
 
 
 def absent_summary(recs: list[dict]) -> dict:
@@ -419,10 +453,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1_000_000, help="first scene seed")
     ap.add_argument("--out", default=str(RESULTS), help="results folder")
     ap.add_argument(
+        "--no-kind-words",
+        action="store_true",
+        help="the segment service without its label model: kind words ('claw hammer') only "
+        "imply their category (an A/B of the label model)",
+    )
+    ap.add_argument(
         "--train-classifier",
         type=int,
         metavar="N",
         help="refit the category model on N train-split scenes and exit",
+    )
+    ap.add_argument(
+        "--train-labels",
+        type=int,
+        metavar="N",
+        help="fit the kind-of-object model (label_model.pt) on N train-split scenes and exit",
     )
     args = ap.parse_args(argv)
     import torch
@@ -431,7 +477,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.train_classifier:
         print(train_classifier(args.train_classifier))
         return 0
-    data = run(args.scenes, args.objects, args.seed, Path(args.out))
+    if args.train_labels:
+        print(json.dumps(train_labels(args.train_labels), indent=1))
+        return 0
+    data = run(args.scenes, args.objects, args.seed, Path(args.out), not args.no_kind_words)
     for level, v in data["levels"].items():
         print(
             f"{level:6s} IoU {v['mean_iou']:.3f} grounding {v['grounding_accuracy']:.3f} "

@@ -238,3 +238,42 @@ def test_absent_prompts_name_objects_the_scene_does_not_hold():
         have = [o.color_name for o in objs if o.category == cat]
         assert have and not set(have) & set(COLOR_ALIASES.get(color, (color,)))
         assert color not in ("red", "brown") or cat != "can"  # named by "red" / "dark red"
+
+
+def test_kind_words_pick_the_kind_of_object_the_prompt_names():
+    """Two bottles and two hammers of different kinds in one rendered scene: "glass bottle" and
+    "water bottle", "claw hammer" and "club hammer" each ground to their own object (the label
+    model, ``label_model.pt``, loaded with weights_only), and the words parse to their kinds."""
+    from services.executor.camera import Camera as ExecCamera
+    from services.executor.scene import ObjectRequest, SceneBuilder, SceneSpec, render_scene
+    from services.executor.world import World
+    from services.segment.category_model import LabelClassifier, load_labels
+    from services.segment.core import Segmenter
+
+    g = Grounder()
+    assert g.parse("brown claw hammer").kind == "claw hammer"
+    assert g.parse("ball peen hammer").kind == "ball-peen hammer"
+    assert g.parse("milk carton").kind == "juice carton"
+    assert g.parse("green bottle").kind is None  # a plain category word names no kind
+    kinds = load_labels()
+    assert isinstance(kinds, LabelClassifier) and g.kinds is not None
+    hammers = {"claw hammer", "ball-peen hammer", "club hammer", "mallet"}
+    assert set(kinds.labels("hammer")) == hammers
+
+    objs = (
+        ObjectRequest("bottle", seed=31, variant="long_neck"),
+        ObjectRequest("bottle", seed=32, variant="water"),
+        ObjectRequest("hammer", seed=33, variant="claw"),
+        ObjectRequest("hammer", seed=34, variant="club"),
+    )
+    world, cam = World(), ExecCamera()
+    scene = SceneBuilder(world, cam).build(SceneSpec(5, "random", "easy", objects=objs))
+    raw = render_scene(cam, world, scene)
+    world.close()
+    frame = _frame(raw)
+    prompts = ["glass bottle", "water bottle", "claw hammer", "club hammer"]
+    out = Segmenter().segment(frame, prompts)
+    for prompt, obj, res in zip(prompts, scene.objects, out.prompts, strict=True):
+        assert res.instances, (prompt, res.error)
+        ids, counts = np.unique(raw.seg[res.instances[0].mask], return_counts=True)
+        assert int(ids[np.argmax(counts)]) == obj.body, prompt

@@ -17,20 +17,18 @@ from __future__ import annotations
 import argparse
 import logging
 
-import grpc
 import numpy as np
 import open3d as o3d
 import trimesh
 from scipy.spatial import cKDTree
 
-from benchmarks.pick import BASE_SEED, CLUTTER, REDRAW_STRIDE, REDRAWS, settings_for
+from benchmarks.pick import BASE_SEED, reset_scene, settings_for
 from orchestrator.clients import make_channel
 from orchestrator.stack import start_stack
 from scgrasp import convert
 from scgrasp.api.v1 import executor_pb2 as epb
 from scgrasp.api.v1 import executor_pb2_grpc, orchestrator_pb2_grpc
 from scgrasp.api.v1 import orchestrator_pb2 as opb
-from scgrasp.objects import CATEGORIES
 
 
 def _scene(mesh: trimesh.Trimesh) -> o3d.t.geometry.RaycastingScene:
@@ -68,30 +66,17 @@ def top_z(sc, xy: np.ndarray) -> float | None:
 
 
 def diagnose(ex, orch, category: str, seed: int) -> None:
-    k = seed - BASE_SEED - 1000 * CATEGORIES.index(category)
+    k = (seed - BASE_SEED) % 1000  # the trial's place in its category (any seed base)
     layout, clutter = settings_for(category, k)
-    scene = None
-    for j in range(REDRAWS + 1):
-        req = epb.ResetRequest(
-            seed=seed + REDRAW_STRIDE * j, layout=layout, clutter=CLUTTER[clutter], depth_noise=True
-        )
-        if layout == "random":
-            req.target_category = category
-        try:
-            scene = ex.Reset(req, timeout=120).scene
-            break
-        except grpc.RpcError:
-            continue
-    if scene is None:
-        print(f"== {category} {seed}: no scene")
+    scene, target, _, why = reset_scene(ex, category, seed, layout, clutter)
+    if scene is None or target is None:
+        print(f"== {category} {seed}: no scene ({why})")
         return
     gt = ex.GetGroundTruth(epb.GroundTruthRequest(with_meshes=True), timeout=60)
     meshes = {}
     for m in gt.meshes:
         t = convert.from_mesh(m.mesh, "mesh")
         meshes[m.id] = trimesh.Trimesh(t.vertices, t.faces, process=False)
-    cands = [o for o in scene.objects if o.category == category]
-    target = next((o for o in cands if o.is_target), cands[0])
     truth = meshes[target.id]
     prompt = f"{target.color_name} {target.label}"
     r = orch.Pick(

@@ -48,6 +48,8 @@ FEATURE_NAMES: tuple[str, ...] = (
 )
 #: Default checkpoint path.
 DEFAULT_PATH = Path(__file__).with_name("category_model.pt")
+#: The label (kind of object) checkpoint.
+LABEL_MODEL_PATH = Path(__file__).with_name("label_model.pt")
 
 
 def region_features(points: np.ndarray, lab: np.ndarray, camera_to_world: np.ndarray) -> np.ndarray:
@@ -143,20 +145,25 @@ class CategoryClassifier:
     Args:
         state: {"mean", "std", "w1", "b1", "w2", "b2", "w3", "b3"} tensors (a ``torch.save``d
             dict), or numpy arrays.
+        classes: the names of the outputs, in order (default ``CATEGORIES``).
     """
 
-    def __init__(self, state: dict) -> None:
+    def __init__(self, state: dict, classes: tuple[str, ...] = CATEGORIES) -> None:
         self.p = {k: np.asarray(v, dtype=np.float32) for k, v in state.items()}
+        self.classes = tuple(classes)
+        if len(self.classes) != len(self.p["b3"]):
+            raise ValueError(f"{len(self.classes)} class names for {len(self.p['b3'])} outputs")
 
     @classmethod
     def load(cls, path: str | Path = DEFAULT_PATH) -> CategoryClassifier:
         import torch
 
         state = torch.load(str(path), map_location="cpu", weights_only=True)
-        return cls({k: v.numpy() for k, v in state.items()})
+        classes = tuple(state.pop("classes", CATEGORIES))
+        return cls({k: v.numpy() for k, v in state.items()}, classes)
 
     def logits(self, f: np.ndarray) -> np.ndarray:
-        """(..., 6) logits of (..., F) features (numpy forward pass: no torch at inference)."""
+        """(..., C) logits of (..., F) features (numpy forward pass: no torch at inference)."""
         p = self.p
         x = (np.asarray(f, np.float32) - p["mean"]) / p["std"]
         x = np.maximum(x @ p["w1"].T + p["b1"], 0)
@@ -164,16 +171,48 @@ class CategoryClassifier:
         return x @ p["w3"].T + p["b3"]
 
     def predict(self, f: np.ndarray) -> dict[str, float]:
-        """{category: probability} of one (F,) feature vector."""
+        """{class: probability} of one (F,) feature vector."""
         z = self.logits(f[None])[0]
         e = np.exp(z - z.max())
         e /= e.sum()
-        return {c: float(x) for c, x in zip(CATEGORIES, e, strict=True)}
+        return {c: float(x) for c, x in zip(self.classes, e, strict=True)}
+
+
+class LabelClassifier:
+    """Which kind of its category an object is: P(label | features, category) over the
+    procedural families' labels ("claw hammer", "club hammer", "glass bottle", ...), an MLP as
+    ``CategoryClassifier`` with one output per (category, label) pair, renormalised over the
+    named category's labels. Weights in ``label_model.pt`` (``benchmarks/segment.py
+    --train-labels``)."""
+
+    def __init__(self, mlp: CategoryClassifier) -> None:
+        self.mlp = mlp
+        self.pairs = [tuple(c.split("/", 1)) for c in mlp.classes]  # "hammer/claw hammer"
+
+    @classmethod
+    def load(cls, path: str | Path = LABEL_MODEL_PATH) -> LabelClassifier:
+        return cls(CategoryClassifier.load(path))
+
+    def labels(self, category: str) -> tuple[str, ...]:
+        """The labels the model knows for ``category``."""
+        return tuple(lbl for c, lbl in self.pairs if c == category)
+
+    def predict(self, f: np.ndarray, category: str) -> dict[str, float]:
+        """{label: P(label | f, category)} ({} when the model knows no label of it)."""
+        p = self.mlp.predict(np.asarray(f))
+        out = {lbl: p[f"{c}/{lbl}"] for c, lbl in self.pairs if c == category}
+        total = sum(out.values())
+        return {k: v / total for k, v in out.items()} if total > 0 else {}
 
 
 def load_default() -> CategoryClassifier | None:
     """The committed checkpoint, or None (rules) when it is missing."""
     return CategoryClassifier.load(DEFAULT_PATH) if DEFAULT_PATH.exists() else None
+
+
+def load_labels() -> LabelClassifier | None:
+    """The committed label checkpoint, or None (grounding ignores kind words) when missing."""
+    return LabelClassifier.load(LABEL_MODEL_PATH) if LABEL_MODEL_PATH.exists() else None
 
 
 def train(
@@ -184,17 +223,19 @@ def train(
     epochs: int = 400,
     seed: int = 0,
     weight_decay: float = 1e-4,
+    classes: tuple[str, ...] = CATEGORIES,
 ) -> dict[str, float]:
     """Fit the MLP and save it.
 
     Args:
         features: (N, F) float ``region_features``.
-        labels: (N,) int indices into ``CATEGORIES``.
+        labels: (N,) int indices into ``classes``.
         out: checkpoint path.
         hidden: hidden width.
         epochs: full-batch Adam steps.
         seed: torch seed.
         weight_decay: L2.
+        classes: the output names (saved with the weights unless they are ``CATEGORIES``).
 
     Returns:
         {"train_accuracy", "val_accuracy"} on a 15% hold-out of the given samples.
@@ -217,7 +258,7 @@ def train(
         torch.nn.ReLU(),
         torch.nn.Linear(hidden, hidden),
         torch.nn.ReLU(),
-        torch.nn.Linear(hidden, len(CATEGORIES)),
+        torch.nn.Linear(hidden, len(classes)),
     )
     opt = torch.optim.Adam(model.parameters(), lr=3e-3, weight_decay=weight_decay)
     tri = torch.tensor(tr)
@@ -238,7 +279,10 @@ def train(
         "w3": model[4].weight.detach(),
         "b3": model[4].bias.detach(),
     }
-    torch.save({k: v.contiguous().clone() for k, v in state.items()}, str(out))
+    saved: dict = {k: v.contiguous().clone() for k, v in state.items()}
+    if tuple(classes) != CATEGORIES:
+        saved["classes"] = list(classes)
+    torch.save(saved, str(out))
     return {
         "train_accuracy": float(np.mean(pred[tr] == y[tr])),
         "val_accuracy": float(np.mean(pred[val] == y[val])),

@@ -7,8 +7,10 @@ small box, "cereal" -> a large box). Misspellings are matched with ``difflib`` (
 words it cannot place are kept as ``unknown`` and never fail a prompt: the best proposal is still
 returned, with a lower score, or none when nothing is left to match (NOT_FOUND with the reason).
 
-Scoring a proposal: ``score = P(category) ** w_cat * colour_fit ** w_col * size_fit``, each factor
-in [0, 1] and only the factors the prompt names. Colours are compared in CIE Lab against each
+Scoring a proposal: ``score = P(category) ** w_cat * colour_fit ** w_col * size_fit *
+max(P(kind), kind_floor) ** w_kind``, each factor in [0, 1] and only the factors the prompt names; the kind ("claw
+hammer", "glass bottle", ``KIND_WORDS``) comes from a small classifier of the region's features
+over the families' labels (``LabelClassifier``). Colours are compared in CIE Lab against each
 reference re-lit at the shading factors a matte surface shows under the renderer's light
 (``color_fit``), so a shadowed red is still red and not brown.
 """
@@ -159,6 +161,42 @@ INSTANCE_WORDS: dict[str, tuple[str, SizePrior]] = {
     "granny": ("apple", None),
     "fuji": ("apple", None),
 }
+#: Words that name a kind of object within its category -> the procedural families' label of
+#: that kind (``LabelClassifier``). Plain category words ("bottle", "hammer", "box") name no kind.
+KIND_WORDS: dict[str, str] = {
+    "claw hammer": "claw hammer",
+    "claw": "claw hammer",
+    "ball-peen hammer": "ball-peen hammer",
+    "ball peen hammer": "ball-peen hammer",
+    "peen": "ball-peen hammer",
+    "club hammer": "club hammer",
+    "sledgehammer": "club hammer",
+    "mallet": "mallet",
+    "glass bottle": "glass bottle",
+    "wine bottle": "glass bottle",
+    "beer bottle": "glass bottle",
+    "wine": "glass bottle",
+    "water bottle": "water bottle",
+    "water": "water bottle",
+    "soda can": "soda can",
+    "soda": "soda can",
+    "coke": "soda can",
+    "cola": "soda can",
+    "energy": "energy drink can",
+    "soup can": "soup can",
+    "soup": "soup can",
+    "pringles": "pringles can",
+    "pringle": "pringles can",
+    "chips": "pringles can",
+    "cereal box": "cereal box",
+    "cereal": "cereal box",
+    "juice carton": "juice carton",
+    "juice": "juice carton",
+    "milk": "juice carton",
+    "wooden": "wooden block",
+    "wood": "wooden block",
+    "toy": "wooden block",
+}
 #: Words that carry no meaning for grounding.
 STOP_WORDS: frozenset[str] = frozenset(
     {
@@ -284,6 +322,7 @@ class ParsedPrompt:
         size: the instance words' size prior (None: none).
         instance_words: instance words found ("pringles", "wooden", ...).
         unknown: words the lexicon could not place.
+        kind: the kind of object named ("claw hammer", "glass bottle": ``KIND_WORDS``), or None.
     """
 
     text: str
@@ -293,6 +332,7 @@ class ParsedPrompt:
     size: SizePrior | None = None
     instance_words: tuple[str, ...] = ()
     unknown: tuple[str, ...] = ()
+    kind: str | None = None
 
     @property
     def phrase(self) -> str:
@@ -336,14 +376,35 @@ class Grounder:
         w_category: exponent of the category probability.
         w_color: exponent of the colour fit.
         unknown_penalty: factor per unknown word (they may mean something the lexicon lacks).
+        kinds: P(kind | region, category) for prompts that name a kind ("claw hammer"): a
+            ``LabelClassifier``; None = the committed ``label_model.pt`` when present; False =
+            kind words only imply their category.
+        w_kind: exponent of the kind probability.
+        kind_floor: the kind probability counts at least this much: a kind word reorders the
+            objects the prompt fits (the named kind first) but does not veto one (a claw hammer
+            is still found for "mallet" when it is the only hammer; the classifier knows the
+            procedural families' kinds, not every real one).
     """
 
     def __init__(
-        self, w_category: float = 1.0, w_color: float = 1.0, unknown_penalty: float = 0.7
+        self,
+        w_category: float = 1.0,
+        w_color: float = 1.0,
+        unknown_penalty: float = 0.7,
+        kinds=None,
+        w_kind: float = 0.5,
+        kind_floor: float = 0.1,
     ) -> None:
         self.w_category = w_category
         self.w_color = w_color
         self.unknown_penalty = unknown_penalty
+        if kinds is None:
+            from services.segment.category_model import load_labels
+
+            kinds = load_labels()
+        self.kinds = kinds or None
+        self.w_kind = w_kind
+        self.kind_floor = kind_floor
         self._refs = shaded_references()
         self._vocab = sorted(
             {*COLOR_TABLE, *COLOR_SYNONYMS, *CATEGORY_WORDS, *INSTANCE_WORDS},
@@ -394,6 +455,7 @@ class Grounder:
                 if words[i] not in STOP_WORDS:
                     unknown.append(words[i])
                 i += 1
+        kind = next((KIND_WORDS[w] for w in (cat_phrase, *inst) if w in KIND_WORDS), None)
         return ParsedPrompt(
             text,
             tuple(dict.fromkeys(colors)),
@@ -402,6 +464,7 @@ class Grounder:
             size,
             tuple(inst),
             tuple(unknown),
+            kind,
         )
 
     @staticmethod
@@ -436,6 +499,11 @@ class Grounder:
                 fit = min(fit, best)
             parts["color"] = fit
             s *= max(fit, 1e-4) ** self.w_color
+        if parsed.kind is not None and parsed.category is not None and self.kinds is not None:
+            pk = self.kinds.predict(proposal.features, parsed.category).get(parsed.kind)
+            if pk is not None:  # a kind the model knows
+                parts["kind"] = pk
+                s *= max(pk, self.kind_floor) ** self.w_kind
         if parsed.size is not None:
             f = 1.0
             if parsed.size.height is not None:
@@ -463,6 +531,7 @@ def _singular(w: str) -> str:
 __all__ = [
     "CATEGORIES",
     "COLOR_TABLE",
+    "KIND_WORDS",
     "Grounder",
     "GroundingScore",
     "ParsedPrompt",

@@ -12,6 +12,7 @@ from scgrasp.server import ServerConfig, ServiceHandle, start_server
 from scgrasp.server.config import add_server_arguments, load_yaml, server_config_from_args
 from scgrasp.server.runner import serve_forever, serve_when_ready
 from services.segment.core import Segmenter
+from services.segment.grounding import Grounder
 from services.segment.servicer import SERVICE_NAME, SegmentServicer
 
 log = logging.getLogger(__name__)
@@ -25,11 +26,19 @@ class SegmentConfig(BaseModel):
     server: ServerConfig = Field(default_factory=ServerConfig)
     min_score: float = Field(0.05, ge=0.0, le=1.0, description="instances below are dropped")
     torch_threads: int | None = Field(None, ge=1, description="torch intra-op threads")
+    kind_words: bool = Field(
+        True,
+        description="a prompt that names a kind of object ('claw hammer', 'glass bottle') prefers "
+        "regions the label model (label_model.pt) takes for that kind; off: kind words only "
+        "imply their category",
+    )
 
 
 def start(config: SegmentConfig, *, block_until_ready: bool = False) -> ServiceHandle:
     """Start the segment service; health turns SERVING once the classifier is loaded."""
-    core = Segmenter(min_score=config.min_score)
+    core = Segmenter(
+        grounder=Grounder(kinds=None if config.kind_words else False), min_score=config.min_score
+    )
     handle = start_server(
         "segment",
         config.server,
