@@ -31,10 +31,11 @@ COPY orchestrator ./orchestrator
 COPY benchmarks ./benchmarks
 COPY deploy ./deploy
 # Editable: the models stay where the services look for them (services/complete/checkpoints/,
-# services/segment/category_model.pt), inside the image.
+# services/segment/category_model.pt and label_model.pt), inside the image.
 RUN pip install -e . \
     && python -c "import scgrasp, services, orchestrator, torch; print('torch', torch.__version__)" \
-    && ls services/complete/checkpoints/*.pt
+    && ls services/complete/checkpoints/*.pt services/segment/category_model.pt \
+        services/segment/label_model.pt
 
 USER scgrasp
 
