@@ -31,8 +31,10 @@ Weights load in ``warm_up`` (the server reports SERVING only after it).
 6. missing-depth pixels and near-table pixels at object rims join the adjacent region whose
    colour they match (dropouts at depth edges would otherwise eat the silhouettes);
 7. per region: world cloud with radius outliers removed, geometric features and category
-   probabilities from a small MLP (``category_model.pt``, trained on raycast/rendered views of
-   the procedural families only; ``train_category_model.py``).
+   probabilities from a small MLP (``category_model.pt``, trained on rendered views of the
+   procedural families only: ``python -m benchmarks.segment --train-classifier 1200``); the
+   same features give the kind of object (``label_model.pt``, ``--train-labels 800``) when a
+   prompt names one ("claw hammer"; ``grounding.py``).
 """
 
 from __future__ import annotations

@@ -123,7 +123,8 @@ class Segmenter:
         backend: proposal backend (default ``GeometricBackend()``; a LangSAM backend fits the same
             ``SegmentBackend`` interface).
         grounder: prompt parser and scorer (default ``Grounder()``).
-        min_score: instances scoring below this are not returned; a prompt with none left gets a
+        min_score: instances scoring below this (without the kind factor of a kind word:
+            ``GroundingScore.presence``) are not returned; a prompt with none left gets a
             NOT_FOUND-style ``error`` naming the best candidate's score. Chosen from the
             grounder's scores on 90 executor scenes (seeds 2,000,000+, normal / hard clutter;
             session 6): every object's prompt (434) found at 0.05 in 99.3 % (0.954 the right
@@ -182,10 +183,12 @@ class Segmenter:
         scores = [self.grounder.score(parsed, p) for p in props]
         order = np.argsort([-s.score for s in scores], kind="stable")
         out = []
-        for i in order[:max_instances]:
+        for i in order:
             s, p = scores[int(i)], props[int(i)]
-            if s.score < self.min_score:
+            if len(out) == max_instances:
                 break
+            if s.present < self.min_score:  # the kind word alone never drops an object
+                continue
             fused = fuse_category(p.category_scores, parsed.category)
             cat = max(fused, key=fused.get)
             pts = p.points if with_cloud else np.zeros((0, 3), np.float32)
@@ -205,11 +208,11 @@ class Segmenter:
                 )
             )
         if not out:
-            best = scores[int(order[0])]
+            best = max(s.present for s in scores)
             why = parsed.unknown_reason() or "no object matches"
             return PromptOutcome(
                 parsed.text,
                 [],
-                f"NOT_FOUND: {why} (best score {best.score:.3f} < {self.min_score})",
+                f"NOT_FOUND: {why} (best score {best:.3f} < {self.min_score})",
             )
         return PromptOutcome(parsed.text, out)

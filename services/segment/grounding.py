@@ -8,9 +8,11 @@ words it cannot place are kept as ``unknown`` and never fail a prompt: the best 
 returned, with a lower score, or none when nothing is left to match (NOT_FOUND with the reason).
 
 Scoring a proposal: ``score = P(category) ** w_cat * colour_fit ** w_col * size_fit *
-max(P(kind), kind_floor) ** w_kind``, each factor in [0, 1] and only the factors the prompt names; the kind ("claw
-hammer", "glass bottle", ``KIND_WORDS``) comes from a small classifier of the region's features
-over the families' labels (``LabelClassifier``). Colours are compared in CIE Lab against each
+max(P(kind), kind_floor) ** w_kind``, each factor in [0, 1] and only the factors the prompt
+names. The kind ("claw hammer", "glass bottle", ``KIND_WORDS``) comes from a small classifier of
+the region's features over the families' labels (``LabelClassifier``); it orders the objects
+the prompt fits, while a presence threshold tests the score without it
+(``GroundingScore.presence``). Colours are compared in CIE Lab against each
 reference re-lit at the shading factors a matte surface shows under the renderer's light
 (``color_fit``), so a shadowed red is still red and not brown.
 """
@@ -353,12 +355,20 @@ class ParsedPrompt:
 
 @dataclass(frozen=True)
 class GroundingScore:
-    """A proposal's match to a prompt: ``score`` in [0, 1] and the phrase that drove it, with
-    the factors (``parts``) for debugging."""
+    """A proposal's match to a prompt: ``score`` in [0, 1] (what orders the proposals) and the
+    phrase that drove it, with the factors (``parts``) for debugging. ``presence``: the score
+    without the kind factor, what a threshold tests (a kind word reorders the objects the prompt
+    fits; it does not decide whether one is there); None = ``score``."""
 
     score: float
     phrase: str
     parts: dict[str, float] = field(default_factory=dict)
+    presence: float | None = None
+
+    @property
+    def present(self) -> float:
+        """The score a presence threshold compares (``presence``, else ``score``)."""
+        return self.score if self.presence is None else self.presence
 
 
 def _size_fit(value: float, rng: tuple[float, float], soft: float = 0.25) -> float:
@@ -499,11 +509,12 @@ class Grounder:
                 fit = min(fit, best)
             parts["color"] = fit
             s *= max(fit, 1e-4) ** self.w_color
+        kind = 1.0
         if parsed.kind is not None and parsed.category is not None and self.kinds is not None:
             pk = self.kinds.predict(proposal.features, parsed.category).get(parsed.kind)
             if pk is not None:  # a kind the model knows
                 parts["kind"] = pk
-                s *= max(pk, self.kind_floor) ** self.w_kind
+                kind = max(pk, self.kind_floor) ** self.w_kind
         if parsed.size is not None:
             f = 1.0
             if parsed.size.height is not None:
@@ -515,7 +526,10 @@ class Grounder:
         if parsed.category is None and not parsed.colors:
             s *= 0.05  # nothing understood: any object, at a low score
         s *= self.unknown_penalty ** len(parsed.unknown)
-        return GroundingScore(float(np.clip(s, 0.0, 1.0)), parsed.phrase or parsed.text, parts)
+        presence = float(np.clip(s, 0.0, 1.0))
+        return GroundingScore(
+            float(np.clip(s * kind, 0.0, 1.0)), parsed.phrase or parsed.text, parts, presence
+        )
 
 
 def _singular(w: str) -> str:
