@@ -49,6 +49,7 @@ services:
       test: [CMD, python, -m, scgrasp.server.healthcheck, --address, "127.0.0.1:50052"]
       start_period: 60s
     cpus: 1.0
+    cpu_shares: 110   # topology nice 10: the orchestrator is scheduled first
     mem_limit: 1g
 
   grasp:
@@ -61,6 +62,7 @@ services:
       test: [CMD, python, -m, scgrasp.server.healthcheck, --address, "127.0.0.1:50053"]
       start_period: 60s
     cpus: 1.0
+    cpu_shares: 110   # topology nice 10: the orchestrator is scheduled first
     mem_limit: 1g
 
   # One completion container per category; more replicas of one:
@@ -75,6 +77,7 @@ services:
       test: [CMD, python, -m, scgrasp.server.healthcheck, --address, "127.0.0.1:50061"]
       start_period: 120s
     cpus: 1.0
+    cpu_shares: 110   # topology nice 10: the orchestrator is scheduled first
     mem_limit: 2g
 
   complete-bottle:
@@ -87,6 +90,7 @@ services:
       test: [CMD, python, -m, scgrasp.server.healthcheck, --address, "127.0.0.1:50062"]
       start_period: 120s
     cpus: 1.0
+    cpu_shares: 110   # topology nice 10: the orchestrator is scheduled first
     mem_limit: 2g
 
   complete-bowl:
@@ -99,6 +103,7 @@ services:
       test: [CMD, python, -m, scgrasp.server.healthcheck, --address, "127.0.0.1:50063"]
       start_period: 120s
     cpus: 1.0
+    cpu_shares: 110   # topology nice 10: the orchestrator is scheduled first
     mem_limit: 2g
 
   complete-box:
@@ -111,6 +116,7 @@ services:
       test: [CMD, python, -m, scgrasp.server.healthcheck, --address, "127.0.0.1:50064"]
       start_period: 120s
     cpus: 1.0
+    cpu_shares: 110   # topology nice 10: the orchestrator is scheduled first
     mem_limit: 2g
 
   complete-can:
@@ -123,6 +129,7 @@ services:
       test: [CMD, python, -m, scgrasp.server.healthcheck, --address, "127.0.0.1:50065"]
       start_period: 120s
     cpus: 1.0
+    cpu_shares: 110   # topology nice 10: the orchestrator is scheduled first
     mem_limit: 2g
 
   complete-hammer:
@@ -135,6 +142,7 @@ services:
       test: [CMD, python, -m, scgrasp.server.healthcheck, --address, "127.0.0.1:50066"]
       start_period: 120s
     cpus: 1.0
+    cpu_shares: 110   # topology nice 10: the orchestrator is scheduled first
     mem_limit: 2g
 
   orchestrator:

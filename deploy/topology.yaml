@@ -13,7 +13,10 @@
 # start_period_s (how long start-up, i.e. loading the world / the models, may take before a
 # failing health check counts), resources (cpus, memory: the container limit; requests are
 # half), replicas, autoscale (Kubernetes HPA: min, max, cpu_percent), category (completion only),
-# public (the one port clients reach from outside).
+# public (the one port clients reach from outside), nice (CPU priority where services share a
+# host: the launcher's `os.nice` level, compose's cpu_shares = the kernel's weight for it, 110 at
+# 10; the model services run at 10 so that the orchestrator, which admits and refuses requests,
+# is scheduled first on a saturated machine; Kubernetes gives each pod its own CPU request).
 
 image: scgrasp:latest
 
@@ -37,6 +40,7 @@ services:
     start_period_s: 60
     resources: {cpus: 1.0, memory: 1Gi}
     replicas: 1
+    nice: 10
 
   grasp:
     module: services.grasp.server
@@ -47,6 +51,7 @@ services:
     start_period_s: 60
     resources: {cpus: 1.0, memory: 1Gi}
     replicas: 1
+    nice: 10
 
   # One completion service per category (--preload: SERVING only once its model is loaded).
   complete-apple:
@@ -59,6 +64,7 @@ services:
     start_period_s: 120
     resources: {cpus: 1.0, memory: 2Gi}
     replicas: 1
+    nice: 10
     autoscale: {min: 1, max: 4, cpu_percent: 70}
 
   complete-bottle:
@@ -71,6 +77,7 @@ services:
     start_period_s: 120
     resources: {cpus: 1.0, memory: 2Gi}
     replicas: 1
+    nice: 10
     autoscale: {min: 1, max: 4, cpu_percent: 70}
 
   complete-bowl:
@@ -83,6 +90,7 @@ services:
     start_period_s: 120
     resources: {cpus: 1.0, memory: 2Gi}
     replicas: 1
+    nice: 10
     autoscale: {min: 1, max: 4, cpu_percent: 70}
 
   complete-box:
@@ -95,6 +103,7 @@ services:
     start_period_s: 120
     resources: {cpus: 1.0, memory: 2Gi}
     replicas: 1
+    nice: 10
     autoscale: {min: 1, max: 4, cpu_percent: 70}
 
   complete-can:
@@ -107,6 +116,7 @@ services:
     start_period_s: 120
     resources: {cpus: 1.0, memory: 2Gi}
     replicas: 1
+    nice: 10
     autoscale: {min: 1, max: 4, cpu_percent: 70}
 
   complete-hammer:
@@ -119,6 +129,7 @@ services:
     start_period_s: 120
     resources: {cpus: 1.0, memory: 2Gi}
     replicas: 1
+    nice: 10
     autoscale: {min: 1, max: 4, cpu_percent: 70}
 
   orchestrator:

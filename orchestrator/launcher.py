@@ -70,6 +70,13 @@ class ServiceSpec:
     autoscale: dict[str, Any] | None = None
     category: str | None = None
     public: bool = False
+    nice: int = 0
+
+    @property
+    def cpu_shares(self) -> int:
+        """Docker's relative CPU weight for ``nice``: the Linux scheduler's weight of that nice
+        level (1024 at 0, divided by 1.25 per level: 110 at 10)."""
+        return round(1024 / 1.25**self.nice)
 
     @property
     def depends_on(self) -> list[str]:
@@ -120,6 +127,7 @@ _FIELDS = {
     "autoscale",
     "category",
     "public",
+    "nice",
 }
 
 
@@ -153,6 +161,7 @@ class Topology:
                 autoscale=raw.get("autoscale"),
                 category=raw.get("category"),
                 public=bool(raw.get("public", False)),
+                nice=int(raw.get("nice", 0)),
             )
         topology = cls(services, str(data.get("image", "scgrasp:latest")), path)
         topology.validate()
@@ -332,7 +341,13 @@ def launch(
                 child_env = {**os.environ, **spec.env, **(env or {})}
                 with open(run_dir / f"{name}.log", "wb") as out:
                     launched.processes[name] = subprocess.Popen(
-                        cmd, cwd=ROOT, env=child_env, stdout=out, stderr=subprocess.STDOUT
+                        cmd,
+                        cwd=ROOT,
+                        env=child_env,
+                        stdout=out,
+                        stderr=subprocess.STDOUT,
+                        # in the child before exec: every thread it starts inherits the level
+                        preexec_fn=_niceness(spec.nice),
                     )
                 log.info("started %s (pid %d): %s", name, launched.processes[name].pid, cmd)
             _wait_serving(launched, wave, timeout_scale)
@@ -340,6 +355,13 @@ def launch(
         launched.stop()
         raise
     return launched
+
+
+def _niceness(level: int) -> Callable[[], None] | None:
+    """A ``preexec_fn`` lowering the child's CPU priority by ``level`` (None for 0)."""
+    if level == 0:
+        return None
+    return lambda: os.nice(level)
 
 
 def free_base_port(topology: Topology) -> int:

@@ -14,6 +14,7 @@ import urllib.request
 from pathlib import Path
 
 import grpc
+import psutil
 import pytest
 import yaml
 
@@ -130,6 +131,7 @@ def test_compose_follows_the_topology(topology, compose):
         assert health["start_period"] == f"{spec.start_period_s:.0f}s", name
         assert svc["restart"] == "unless-stopped"
         assert float(svc["cpus"]) == float(spec.resources["cpus"]), name
+        assert int(svc.get("cpu_shares", 1024)) == spec.cpu_shares, name
         assert _bytes(svc["mem_limit"]) == _bytes(spec.resources["memory"]), name
         depends = svc.get("depends_on", {})
         assert set(depends) == set(spec.depends_on), name
@@ -342,6 +344,12 @@ def test_launched_stack_picks_the_green_apple_for_a_remote_client(topology, tmp_
         topology, base_port=free_base_port(topology), only=APPLE_PICK, run_dir=tmp_path
     ) as up:
         assert set(up.processes) == set(APPLE_PICK)
+        # the model services below the orchestrator (topology ``nice``), all their threads
+        for name, proc in up.processes.items():
+            threads = psutil.Process(proc.pid).threads()
+            levels = {os.getpriority(os.PRIO_PROCESS, t.id) for t in threads}
+            assert levels == {topology.services[name].nice}, (name, levels)
+        assert topology.services["complete-apple"].nice > topology.services["orchestrator"].nice
         with grpc.insecure_channel(up.address("executor")) as channel:
             scene = executor_pb2_grpc.ExecutorServiceStub(channel).Reset(
                 executor_pb2.ResetRequest(seed=5, layout="B", clutter=executor_pb2.CLUTTER_NORMAL),
