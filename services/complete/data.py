@@ -221,9 +221,13 @@ def canonical_from_observation(
 
 
 def sample_surface(
-    mesh: trimesh.Trimesh, n: int, rng: np.random.Generator
+    mesh: trimesh.Trimesh, n: int, rng: np.random.Generator, smooth: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Area-weighted surface samples: ((n, 3) points, (n, 3) unit face normals), mesh frame."""
+    """Area-weighted surface samples: ((n, 3) points, (n, 3) unit normals), mesh frame.
+
+    Normals are the faces' own, or with ``smooth`` the vertex normals interpolated across each
+    face (a coarse marching-cubes mesh's facets tilt its face normals by tens of degrees where
+    the surface curves tightly, as round on a 26 mm hammer handle resolved by 5 mm cells)."""
     tri = mesh.triangles
     area = mesh.area_faces
     face = rng.choice(len(area), size=n, p=area / area.sum())
@@ -231,7 +235,13 @@ def sample_surface(
     s = np.sqrt(r1)
     w = np.stack([1 - s, s * (1 - r2), s * r2], 1)
     pts = np.einsum("nk,nkd->nd", w, tri[face])
-    return pts, np.asarray(mesh.face_normals[face])
+    if not smooth:
+        return pts, np.asarray(mesh.face_normals[face])
+    nrm = np.einsum("nk,nkd->nd", w, np.asarray(mesh.vertex_normals)[mesh.faces[face]])
+    length = np.linalg.norm(nrm, axis=1, keepdims=True)
+    # a vertex shared by opposing faces (a thin sheet) can cancel out: keep the face's normal
+    nrm = np.where(length > 1e-6, nrm / np.maximum(length, 1e-12), mesh.face_normals[face])
+    return pts, nrm
 
 
 # --------------------------------------------------------------------------- shapes

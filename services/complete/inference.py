@@ -115,6 +115,10 @@ class InferenceConfig:
     # again after the refinement: the next level's band covers the refinement's small change)
     reuse_rank_grid: bool = True
     surface_samples: int = 2048
+    # the returned surface samples carry the vertex normals interpolated across each face, not
+    # the faces' own (the grasp sampler's antipodal test reads them; on the 65^3 mesh of a lying
+    # hammer's 26 mm handle the facets' normals fail it where the round handle is gripped)
+    smooth_normals: bool = True
     # test-time refinement of the chosen hypothesis (diffusion mode): Adam on the standardised
     # latent ("latent": every step decodes it through the VAE) or directly on the triplane and
     # global code it decodes to ("planes": the VAE runs once; cheaper per step), loss = mean
@@ -884,7 +888,7 @@ class Completer:
             meta["icp_correction"] = corr.tolist()
         meta.update(carved)
         t3 = time.perf_counter()
-        pts, nrm = sample_surface(mesh, cfg.surface_samples, it.rng)
+        pts, nrm = sample_surface(mesh, cfg.surface_samples, it.rng, smooth=cfg.smooth_normals)
         timings.update(marching_cubes=t2 - t1, align=t3 - t2, surface=time.perf_counter() - t3)
         return CompletionResult(
             vertices=np.asarray(mesh.vertices, dtype=np.float32),
