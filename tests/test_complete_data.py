@@ -256,3 +256,31 @@ def test_loss_curve_minutes_add_up_over_runs_of_a_stage():
     rows += [{"stage": "sdf", "elapsed_s": e} for e in ("0.0", "30")]  # sdf again
     got = [round(m * 60, 6) for m in cumulative_minutes(rows)]
     assert got == [0, 60, 120, 0, 30, 90, 150, 150, 210, 120, 150]
+
+
+def test_smooth_surface_normals_follow_a_coarse_round_handle():
+    """A 26 mm handle meshed on 5.5 mm cells (a hammer's 65^3 grid): the interpolated vertex
+    normals lie closer to the true radial ones than the facets' own, at the same points."""
+    from services.complete.model import extract_surface
+
+    spacing, radius = 0.0055, 0.013
+    ax = np.arange(-8, 9) * spacing
+    x, y, _ = np.meshgrid(ax, ax, ax, indexing="ij")
+    grid = np.sqrt(x**2 + y**2) - radius  # a cylinder along z, cut by the cube
+    verts, faces = extract_surface(grid, np.full(3, ax[0]), spacing)
+    mesh = trimesh.Trimesh(verts, faces)
+    errs = {}
+    for smooth in (False, True):
+        pts, nrm = D.sample_surface(mesh, 4000, np.random.default_rng(0), smooth=smooth)
+        side = np.abs(pts[:, 2]) < 0.03  # away from the cut ends
+        radial = pts[side] * [1, 1, 0]
+        radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+        assert np.allclose(np.linalg.norm(nrm, axis=1), 1.0, atol=1e-6)
+        errs[smooth] = np.degrees(np.arccos(np.clip(np.sum(nrm[side] * radial, 1), -1, 1)))
+    same_points = D.sample_surface(mesh, 50, np.random.default_rng(1))[0]
+    assert np.array_equal(
+        same_points, D.sample_surface(mesh, 50, np.random.default_rng(1), True)[0]
+    )
+    # measured: median 6.0 -> 1.7 degrees, 90th percentile 11.5 -> 5.7
+    assert np.median(errs[True]) < 0.5 * np.median(errs[False])
+    assert np.percentile(errs[True], 90) < 0.7 * np.percentile(errs[False], 90)

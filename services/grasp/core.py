@@ -39,6 +39,7 @@ from services.grasp.collision import (
     frame_coords,
     hits_gripper,
     hits_heightmap,
+    lift_off_table,
     table_ok,
 )
 from services.grasp.sampler import (
@@ -78,6 +79,9 @@ class GeneratorParams:
         heightmap_cell: the height map's cell size, m.
         observed_min_points: a grasp whose fingers or palm hold this many of the request's
             ``observed`` points is dropped; at most ``observed_max_points`` of them are checked.
+        table_lift_max / table_lift_margin: a proposal whose gripper would dip into the table
+            moves back along its approach until it clears by the margin (at most
+            ``table_lift_max``; 0: such proposals are dropped, as before), m.
     """
 
     sampler: SamplerParams = field(default_factory=SamplerParams)
@@ -98,6 +102,8 @@ class GeneratorParams:
     heightmap_cell: float = 0.004
     observed_min_points: int = 3
     observed_max_points: int = 4096
+    table_lift_max: float = 0.02
+    table_lift_margin: float = 0.002
 
 
 @dataclass(frozen=True)
@@ -203,8 +209,20 @@ class GraspGenerator:
             sel = np.sort(rng.permutation(len(props.poses))[: 4 * sp.max_candidates])
             props = Proposals(props.poses[sel], props.widths[sel], props.paired[sel])
         guess_open = np.minimum(props.widths + sp.open_margin, gripper.max_width)
-        keep = table_ok(props.poses, guess_open, gripper, req.table, cp)
-        props = Proposals(props.poses[keep], props.widths[keep], props.paired[keep])
+        if p.table_lift_max > 0:
+            lifted, keep = lift_off_table(
+                props.poses,
+                guess_open,
+                gripper,
+                req.table,
+                cp,
+                p.table_lift_margin,
+                p.table_lift_max,
+            )
+            props = Proposals(lifted[keep], props.widths[keep], props.paired[keep])
+        else:
+            keep = table_ok(props.poses, guess_open, gripper, req.table, cp)
+            props = Proposals(props.poses[keep], props.widths[keep], props.paired[keep])
         if len(props.poses) > sp.max_candidates:
             # paired proposals first, in random order
             key = rng.random(len(props.poses)) + (~props.paired)

@@ -6,11 +6,12 @@ World frame throughout (metres, z up); grasp poses follow ``scgrasp.grippers`` (
 1. ``prepare_object``: the object as (N, 3) points with unit outward normals: sampled from a
    mesh, taken from a cloud with normals, or, for a raw cloud, outliers removed (kNN statistics)
    and normals estimated with Open3D (oriented away from the centroid);
-2. ``propose``: from seed points, closing axes along the inward normal (and one more inside the
-   friction cone); the opposite contact is the first point near that ray (within the aperture)
-   whose normal is antipodal; without one (the far side of a partial cloud is missing) the
-   candidate centre is guessed from the farthest point near the ray. Approach directions are
-   perpendicular to the axis, from the most downward one rotated about it, at a few depths;
+2. ``propose``: from seed points, closing axes along the inward normal (one more tilted inside
+   the friction cone, and the inward normal levelled where that is inside the cone); the
+   opposite contact is the first point near that ray (within the aperture) whose normal is
+   antipodal; without one (the far side of a partial cloud is missing) the candidate centre is
+   guessed from the farthest point near the ray. Approach directions are perpendicular to the
+   axis, from the most downward one rotated about it, at a few depths;
 3. ``close_pads``: the pads close on the points between them (the finger's y extent and the pad's
    z extent): the first contacts are the extreme points along X; the TCP is recentred between
    them and the width is their distance; contact-normal alignment, pad coverage and contact
@@ -214,8 +215,15 @@ def propose(
     tilted = inward * np.cos(theta)[:, None] + np.sin(theta)[:, None] * (
         b1 * np.cos(phi)[:, None] + b2 * np.sin(phi)[:, None]
     )
-    origin = np.concatenate([pts[seeds], pts[seeds]])
-    d = np.concatenate([inward, tilted])
+    # and a level one where that is inside the cone: a horizontal closing axis is what a
+    # top-down approach needs on an object lying low (a tilted axis tilts the approach, and the
+    # lower finger's outer corner then meets the table before the pads reach the object)
+    level = inward * np.array([1.0, 1.0, 0.0])
+    nl = np.linalg.norm(level, axis=1)
+    use = nl > np.cos(cone)
+    level = level[use] / nl[use, None]
+    origin = np.concatenate([pts[seeds], pts[seeds], pts[seeds[use]]])
+    d = np.concatenate([inward, tilted, level])
     w_max = gripper.max_width - p.width_margin
     # ray coordinates of every point by matrix products: t along d, perp2 off the ray
     t = outer_dot(d, pts) - np.sum(d * origin, axis=1).astype(np.float32)[:, None]  # (S, N)
