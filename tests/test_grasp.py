@@ -171,6 +171,40 @@ def test_grasps_on_a_can_fit_the_gripper_and_clear_the_table(stub, gripper):
     assert len(ranked) == 5 and all(in_cone(np.stack([g.approach for g in ranked])))
 
 
+def _lying_handle_facets():
+    """A 26 mm round handle lying on the table along x, meshed by marching cubes on 5.5 mm cells
+    (a hammer's 65^3 completion grid), sampled with the facets' own normals."""
+    from services.complete.model import extract_surface
+
+    spacing, r = 0.0055, 0.013
+    xs = np.arange(-30, 31) * spacing
+    ys = (np.arange(12) - 5.5) * spacing
+    zs = np.arange(12) * spacing - 0.002
+    x, y, z = np.meshgrid(xs, ys, zs, indexing="ij")
+    grid = np.maximum(np.sqrt(y**2 + (z - r) ** 2) - r, np.abs(x) - 0.15)
+    verts, faces = extract_surface(grid, np.array([xs[0], ys[0], zs[0]]), spacing)
+    mesh = trimesh.Trimesh(verts + np.array([0.5, 0.0, 0.0]), faces)
+    pts, fidx = trimesh.sample.sample_surface(mesh, 2048, seed=0)
+    return pts.astype(np.float32), mesh.face_normals[fidx].astype(np.float32)
+
+
+def test_top_grasps_on_a_low_object_reach_its_widest_section(stub):
+    """Levelled closing axes and proposals lifted off the table (instead of dropped) give a
+    handle lying flat top-down grasps whose fingertips reach below its axis (13 mm up). Without
+    them (``level_axes=False, table_lift_max=0``) the same five requests got 3, 3, 3, 1 and 5
+    grasps, their fingertips at a median 9-14 mm; with them 6-10 grasps, medians 6-10 mm."""
+    pts, nrm = _lying_handle_facets()
+    tip = GRIPPERS["franka"].finger_tip_depth
+    for seed in range(5):
+        (grasps,), _ = _generate(stub, _item(pts, nrm, max_grasps=20, seed=seed))
+        ranked = rank_grasps(grasps, k=5)
+        assert len(ranked) == 5, seed
+        tips = np.array([g.pose[2, 3] + tip * g.pose[2, 2] for g in ranked])  # fingertip heights
+        assert tips.min() < 0.007 and np.median(tips) < 0.011, (seed, tips)
+        for g in ranked:
+            assert _box_corners_world(g, sweep=0.10)[:, 2].min() > 0.0
+
+
 def test_width_matches_the_object(stub):
     _, pts, nrm = _can(radius=0.025)
     (grasps,), _ = _generate(stub, _item(pts, nrm, max_grasps=10, seed=2))
