@@ -9,7 +9,8 @@ closing axis at the TCP and 1-2 cm either way along the approach, with the true 
 offset from the TCP along the closing axis (Open3D rays; compare with the clearance per side,
 (opening - width) / 2, opening = min(width + 20 mm, 78 mm)); the top of the true, completed and
 observed object at the TCP; the distance from the TCP to each object (a grasp on a neighbour);
-and the completion's Chamfer halves. No files are written.
+the completion's Chamfer halves; and how many of the observed (masked) points lie on the
+target's true surface. No files are written.
 """
 
 from __future__ import annotations
@@ -105,6 +106,12 @@ def diagnose(ex, orch, category: str, seed: int) -> None:
     observed = convert.from_cloud(r.plan.partial, "partial").points
     sc_true = _scene(truth)
     sc_done = _scene(completed) if completed is not None else None
+    if len(observed):
+        d = sc_true.compute_distance(o3d.core.Tensor(observed.astype(np.float32))).numpy()
+        print(
+            f"   observed points {len(observed)}: {np.mean(d < 0.005):.0%} within 5 mm of the "
+            f"target's true surface (a mask that holds another object shows here)"
+        )
     com = truth.center_mass
     for name, grasps, attempts in (
         ("top", r.plan.grasps, r.attempts),
