@@ -7,7 +7,9 @@ and holds the object with it, in [0, 1].
 
 Pipeline of ``GraspGenerator.generate``:
 1. the object's points and normals (``sampler.prepare_object``);
-2. antipodal proposals (``sampler.propose``), a cheap table pre-check with the guessed widths;
+2. antipodal proposals (``sampler.propose``); those whose gripper, at the guessed widths, would
+   dip into the table move back along their approach until it clears (``lift_off_table``; a
+   low object gets its deepest feasible grasp), the rest that still do are dropped;
 3. the pads closed on the object's points (``sampler.close_pads``): recentred TCP, width;
 4. hard filters: width, the table (swept boxes' corners), the object itself (its points inside
    the swept, inflated gripper boxes), the friction cone at the contacts; with a completed
