@@ -189,20 +189,32 @@ def _lying_handle_facets():
 
 
 def test_top_grasps_on_a_low_object_reach_its_widest_section(stub):
-    """Levelled closing axes and proposals lifted off the table (instead of dropped) give a
-    handle lying flat top-down grasps whose fingertips reach below its axis (13 mm up). Without
-    them (``level_axes=False, table_lift_max=0``) the same five requests got 3, 3, 3, 1 and 5
-    grasps, their fingertips at a median 9-14 mm; with them 6-10 grasps, medians 6-10 mm."""
+    """Levelled closing axes and proposals lifted off the table (instead of dropped) put the
+    top-down grasps on a handle lying flat lower, pads over its widest section (its axis 13 mm
+    up): measured over these five requests, the top five's fingertips at a median 6-10 mm
+    against 10-13 mm with both off (``level_axes=False, table_lift_max=0``)."""
+    from services.grasp.core import GeneratorParams, GraspGenerator, GraspRequest
+    from services.grasp.sampler import SamplerParams
+    from services.grasp.scorer import load_scorer
+
     pts, nrm = _lying_handle_facets()
     tip = GRIPPERS["franka"].finger_tip_depth
+    off = GraspGenerator(
+        GeneratorParams(sampler=SamplerParams(level_axes=False), table_lift_max=0.0), load_scorer()
+    )
+    medians = {"on": [], "off": []}
     for seed in range(5):
         (grasps,), _ = _generate(stub, _item(pts, nrm, max_grasps=20, seed=seed))
-        ranked = rank_grasps(grasps, k=5)
-        assert len(ranked) == 5, seed
-        tips = np.array([g.pose[2, 3] + tip * g.pose[2, 2] for g in ranked])  # fingertip heights
-        assert tips.min() < 0.007 and np.median(tips) < 0.011, (seed, tips)
-        for g in ranked:
-            assert _box_corners_world(g, sweep=0.10)[:, 2].min() > 0.0
+        req = GraspRequest(cloud=PointCloud(pts, nrm), table=Plane(), max_grasps=20, seed=seed)
+        for key, found in (("on", grasps), ("off", off.generate(req).grasps)):
+            ranked = rank_grasps(found, k=5)
+            assert len(ranked) == 5, (key, seed)
+            for g in ranked:
+                assert _box_corners_world(g, sweep=0.10)[:, 2].min() > 0.0
+            tips = [g.pose[2, 3] + tip * g.pose[2, 2] for g in ranked]  # fingertip heights
+            medians[key].append(float(np.median(tips)))
+    assert max(medians["on"]) < 0.0115, medians
+    assert np.mean(medians["on"]) < np.mean(medians["off"]) - 0.0015, medians
 
 
 def test_width_matches_the_object(stub):

@@ -174,10 +174,12 @@ def lift_off_table(
     p: CollisionParams,
     margin: float,
     max_lift: float,
+    min_sink: float = 0.1,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Grasps whose gripper dips below ``table_clearance`` moved back along their approach
-    until it clears by ``margin`` more, by at most ``max_lift`` m -> (poses (M, 4, 4), ok (M,)
-    bool: clear now). A low object (a hammer lying flat, 26-30 mm tall) then gets the deepest
+    until it clears by ``margin`` more, by at most ``max_lift`` m, if their approach descends at
+    least ``min_sink`` m per m (its cosine to straight down) -> (poses (M, 4, 4), ok (M,) bool:
+    clear now). A low object (a hammer lying flat, 26-30 mm tall) then gets the deepest
     grasp the table allows, pads over its widest section, instead of none at the deeper sampled
     depths and only shallow ones that pinch its top."""
     poses = np.array(poses, dtype=float, copy=True)
@@ -187,7 +189,7 @@ def lift_off_table(
     sink = -(poses[:, :3, 2] @ np.asarray(plane.normal, dtype=float))  # height lost per m of z
     need = p.table_clearance + margin - clear
     low = clear < p.table_clearance
-    lift = np.where(sink > 0.1, need / np.maximum(sink, 0.1), np.inf)
+    lift = np.where(sink >= min_sink, need / np.maximum(sink, 1e-3), np.inf)
     movable = low & (lift <= max_lift)
     poses[movable, :3, 3] -= poses[movable, :3, 2] * lift[movable, None]
     return poses, ~low | movable

@@ -9,7 +9,8 @@ Pipeline of ``GraspGenerator.generate``:
 1. the object's points and normals (``sampler.prepare_object``);
 2. antipodal proposals (``sampler.propose``); those whose gripper, at the guessed widths, would
    dip into the table move back along their approach until it clears (``lift_off_table``; a
-   low object gets its deepest feasible grasp), the rest that still do are dropped;
+   low object gets its deepest feasible grasp; depths lifted to one pose are kept once), the
+   rest that still do are dropped; then at most ``max_candidates``, paired ones first;
 3. the pads closed on the object's points (``sampler.close_pads``): recentred TCP, width;
 4. hard filters: width, the table (swept boxes' corners), the object itself (its points inside
    the swept, inflated gripper boxes), the friction cone at the contacts; with a completed
@@ -83,7 +84,8 @@ class GeneratorParams:
             ``observed`` points is dropped; at most ``observed_max_points`` of them are checked.
         table_lift_max / table_lift_margin: a proposal whose gripper would dip into the table
             moves back along its approach until it clears by the margin (at most
-            ``table_lift_max``; 0: such proposals are dropped, as before), m.
+            ``table_lift_max``; 0: such proposals are dropped, as before), m; only approaches
+            within ``table_lift_cone_deg`` of straight down are moved.
     """
 
     sampler: SamplerParams = field(default_factory=SamplerParams)
@@ -106,6 +108,7 @@ class GeneratorParams:
     observed_max_points: int = 4096
     table_lift_max: float = 0.02
     table_lift_margin: float = 0.002
+    table_lift_cone_deg: float = 40.0
 
 
 @dataclass(frozen=True)
@@ -207,9 +210,7 @@ class GraspGenerator:
         obj = prepare_object(req.cloud, req.mesh, sp, rng)
         lap("prepare")
         props = propose(obj, gripper, sp, rng)
-        if len(props.poses) > 4 * sp.max_candidates:
-            sel = np.sort(rng.permutation(len(props.poses))[: 4 * sp.max_candidates])
-            props = Proposals(props.poses[sel], props.widths[sel], props.paired[sel])
+        # the table first (cheap, vectorised), so that the caps below sample feasible proposals
         guess_open = np.minimum(props.widths + sp.open_margin, gripper.max_width)
         if p.table_lift_max > 0:
             lifted, keep = lift_off_table(
@@ -220,8 +221,13 @@ class GraspGenerator:
                 cp,
                 p.table_lift_margin,
                 p.table_lift_max,
+                np.cos(np.radians(p.table_lift_cone_deg)),
             )
             props = Proposals(lifted[keep], props.widths[keep], props.paired[keep])
+            # the depths of one ray and approach that were lifted end at one pose: keep one
+            key = np.round(props.poses[:, :3, :].reshape(len(props.poses), -1), 4)
+            first = np.sort(np.unique(key, axis=0, return_index=True)[1])
+            props = Proposals(props.poses[first], props.widths[first], props.paired[first])
         else:
             keep = table_ok(props.poses, guess_open, gripper, req.table, cp)
             props = Proposals(props.poses[keep], props.widths[keep], props.paired[keep])

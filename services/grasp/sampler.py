@@ -61,7 +61,8 @@ class SamplerParams:
         seed_vertical_weight: sampling weight of a seed with a vertical normal, relative to 1
             more for a horizontal one.
         level_axes: each seed also proposes its inward normal levelled (horizontal), where
-            that lies inside the friction cone.
+            that lies inside the friction cone and the normal tilts at least
+            ``level_min_tilt_deg`` from the horizontal.
         max_candidates: cap on closed candidates (latency).
         pad_length: length of the pad along Z, from the fingertip back, m.
         contact_band: points within this distance (along X) of an extreme are its contact.
@@ -87,6 +88,7 @@ class SamplerParams:
     depths: tuple[float, ...] = (-0.015, -0.007, 0.0, 0.012)
     seed_vertical_weight: float = 0.15
     level_axes: bool = True
+    level_min_tilt_deg: float = 5.0
     max_candidates: int = 600
     pad_length: float = 0.042
     contact_band: float = 0.003
@@ -223,7 +225,8 @@ def propose(
     # lower finger's outer corner then meets the table before the pads reach the object)
     level = inward * np.array([1.0, 1.0, 0.0])
     nl = np.linalg.norm(level, axis=1)
-    use = (nl > np.cos(cone)) & p.level_axes
+    # (only where the normal tilts: a level one would repeat its own ray)
+    use = (nl > np.cos(cone)) & (nl < np.cos(np.radians(p.level_min_tilt_deg))) & p.level_axes
     level = level[use] / nl[use, None]
     origin = np.concatenate([pts[seeds], pts[seeds], pts[seeds[use]]])
     d = np.concatenate([inward, tilted, level])
