@@ -149,17 +149,17 @@ def test_pick_tries_more_grasps_then_the_observed_points_only_when_nothing_moved
     """When none of the top K grasps plans, the next ranked grasps of the completed shape are
     tried, then the grasps on the observed points; each only when nothing was executed before,
     and neither when the request asks for the paper's protocol (``no_fallback``). Scenes (at
-    this commit's checkpoints, scorer and grasp checks): apple 1300010 at hard clutter, where
-    the top 5 do not plan and a next one does (1300001 did until the grasps' observed-points
-    check); bowl 1402007 at hard clutter (26 % visible), whose completed
+    this commit's checkpoints, scorer and grasp checks): apple 1300004 at hard clutter, where
+    the top 5 do not plan and a next one does (bench pick's trial at 927e6c3; 1300010 did until
+    session 14's grasp proposals, 1300001 until the grasps' observed-points check); bowl 1402007 at hard clutter (26 % visible), whose completed
     shape gives no grasp at all, and a grasp on the observed points holds it. They depend on the
     models: after retraining, pick others from bench pick's trials (``more_grasps`` > 0,
     ``fallback_grasps`` > 0)."""
     _, ex, orch, _ = stack
     used = {}
     cases = [
-        ("apple", epb.ResetRequest(seed=1300010, layout="random", clutter=epb.CLUTTER_HARD,
-                                   target_category="apple", depth_noise=True), "red apple"),
+        ("apple", epb.ResetRequest(seed=1300004, layout="random", clutter=epb.CLUTTER_HARD,
+                                   target_category="apple", depth_noise=True), "yellow apple"),
         ("bowl", epb.ResetRequest(seed=1402007, layout="random", clutter=epb.CLUTTER_HARD,
                                   target_category="bowl", depth_noise=True), "beige bowl"),
     ]  # fmt: skip
