@@ -151,10 +151,10 @@ def test_pick_tries_more_grasps_then_the_observed_points_only_when_nothing_moved
     and neither when the request asks for the paper's protocol (``no_fallback``). Scenes (at
     this commit's checkpoints, scorer and grasp checks): apple 1300004 at hard clutter, where
     the top 5 do not plan and a next one does (bench pick's trial at 927e6c3; 1300010 did until
-    session 14's grasp proposals, 1300001 until the grasps' observed-points check); bowl 1402007 at hard clutter (26 % visible), whose completed
-    shape gives no grasp at all, and a grasp on the observed points holds it. They depend on the
-    models: after retraining, pick others from bench pick's trials (``more_grasps`` > 0,
-    ``fallback_grasps`` > 0)."""
+    session 14's grasp proposals, 1300001 until the grasps' observed-points check); bowl 1402007
+    at hard clutter (26 % visible), whose completed shape gives no grasp at all, and a grasp on
+    the observed points holds it. They depend on the models: after retraining, pick others from
+    bench pick's trials (``more_grasps`` > 0, ``fallback_grasps`` > 0)."""
     _, ex, orch, _ = stack
     used = {}
     cases = [
