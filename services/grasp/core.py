@@ -212,25 +212,23 @@ class GraspGenerator:
         props = propose(obj, gripper, sp, rng)
         # the table first (cheap, vectorised), so that the caps below sample feasible proposals
         guess_open = np.minimum(props.widths + sp.open_margin, gripper.max_width)
+        # (table_lift_max 0: nothing moves, the plain table check)
+        lifted, keep = lift_off_table(
+            props.poses,
+            guess_open,
+            gripper,
+            req.table,
+            cp,
+            p.table_lift_margin,
+            p.table_lift_max,
+            np.cos(np.radians(p.table_lift_cone_deg)),
+        )
+        props = Proposals(lifted[keep], props.widths[keep], props.paired[keep])
         if p.table_lift_max > 0:
-            lifted, keep = lift_off_table(
-                props.poses,
-                guess_open,
-                gripper,
-                req.table,
-                cp,
-                p.table_lift_margin,
-                p.table_lift_max,
-                np.cos(np.radians(p.table_lift_cone_deg)),
-            )
-            props = Proposals(lifted[keep], props.widths[keep], props.paired[keep])
             # the depths of one ray and approach that were lifted end at one pose: keep one
             key = np.round(props.poses[:, :3, :].reshape(len(props.poses), -1), 4)
             first = np.sort(np.unique(key, axis=0, return_index=True)[1])
             props = Proposals(props.poses[first], props.widths[first], props.paired[first])
-        else:
-            keep = table_ok(props.poses, guess_open, gripper, req.table, cp)
-            props = Proposals(props.poses[keep], props.widths[keep], props.paired[keep])
         if len(props.poses) > sp.max_candidates:
             # paired proposals first, in random order
             key = rng.random(len(props.poses)) + (~props.paired)
