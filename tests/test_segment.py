@@ -277,3 +277,98 @@ def test_kind_words_pick_the_kind_of_object_the_prompt_names():
         assert res.instances, (prompt, res.error)
         ids, counts = np.unique(raw.seg[res.instances[0].mask], return_counts=True)
         assert int(ids[np.argmax(counts)]) == obj.body, prompt
+
+
+def _can_purities(props, seg, bodies) -> list[tuple[int, float]]:
+    """(body, fraction of the mask) of the main one of ``bodies`` in each proposal holding any."""
+    out = []
+    for prop in props:
+        ids, counts = np.unique(seg[prop.mask], return_counts=True)
+        sel = np.isin(ids, list(bodies))
+        if sel.any():
+            k = int(np.argmax(np.where(sel, counts, 0)))
+            out.append((int(ids[k]), counts[k] / counts.sum()))
+    return out
+
+
+def test_touching_cans_of_one_colour_are_two_instances():
+    """Two identical red cans standing with their tops touching (0.5 mm apart) at several
+    bearings around the first: the pixel graph joins them (depth noise is as large as the gap at
+    the contact; the split switched off shows it), and the neck split of the footprint gives two
+    regions, each of one can. "red pringles can" then grounds to one whole can."""
+    from dataclasses import replace
+
+    from services.executor.camera import Camera as ExecCamera
+    from services.executor.scene import ObjectRequest, SceneBuilder, SceneSpec, render_scene
+    from services.executor.world import World
+    from services.segment.backends import GeometricBackend, GeometricParams
+    from services.segment.core import Segmenter
+
+    world, cam = World(), ExecCamera()
+    can = ObjectRequest("can", seed=41, variant="pringles")
+    scene = SceneBuilder(world, cam).build(SceneSpec(7, "random", "easy", objects=(can, can)))
+    a, b = scene.objects
+    radius = float(np.ptp(a.model.mesh.vertices[:, 0])) / 2
+    view = a.pose[:2, 3] - render_scene(cam, world, scene).cam_to_world[:2, 3]
+    view /= np.linalg.norm(view)
+    on, off = GeometricBackend(), GeometricBackend(replace(GeometricParams(), split_cell=0.0))
+    segmenter = Segmenter(backend=on)
+    try:
+        for deg in (0, 90, 150, 240):
+            t = np.deg2rad(deg)
+            d = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]]) @ view
+            pose = a.pose.copy()
+            pose[:2, 3] += d * (2 * radius + 0.0005)
+            world.set_object_pose(b.body, pose)
+            raw = render_scene(cam, world, scene)
+            frame = _frame(raw)
+            bodies = {a.body, b.body}
+            assert len(_can_purities(off.propose(frame), raw.seg, bodies)) == 1, deg  # joined
+            split = _can_purities(on.propose(frame), raw.seg, bodies)
+            assert {i for i, _ in split} == bodies and min(q for _, q in split) > 0.97, deg
+            res = segmenter.segment(frame, ["red pringles can"]).prompts[0]
+            assert res.instances, res.error
+            ids, counts = np.unique(raw.seg[res.instances[0].mask], return_counts=True)
+            assert int(ids[np.argmax(counts)]) in bodies and counts.max() / counts.sum() > 0.97
+            assert res.instances[0].category == "can"
+    finally:
+        world.close()
+
+
+def test_neck_split_needs_two_wide_blobs_and_seen_empty_notches():
+    """``_neck_parts`` on synthetic footprints: two touching disks split when the camera sees
+    the notches empty and stay whole when an occluder hides them; a hammer (its handle rises
+    into its head), a bottle lying down and two separate blobs (an occluded object's pieces)
+    never split."""
+    from services.segment.backends import _neck_parts
+
+    g = np.mgrid[-0.2:0.2:0.001, -0.2:0.2:0.001].reshape(2, -1).T
+
+    def cloud(inside):
+        xy = g[inside(g[:, 0], g[:, 1])]
+        return np.c_[xy, np.full(len(xy), 0.1)]
+
+    def split(pts, seen=True):
+        part = _neck_parts(pts, 0.002, 0.02, 0.45, lambda _: seen)
+        return len(np.unique(part[part > 0]))
+
+    r = 0.035
+    disks = cloud(lambda x, y: ((x + r) ** 2 + y**2 < r**2) | ((x - r - 5e-4) ** 2 + y**2 < r**2))
+    assert split(disks) == 2
+    assert split(disks, seen=False) == 0
+    part = _neck_parts(disks, 0.002, 0.02, 0.45, lambda _: True)
+    assert np.all(part[disks[:, 0] < -0.005] == part[np.argmin(disks[:, 0])])
+    hammer = cloud(
+        lambda x, y: (
+            ((np.abs(y) < 0.013) & (x > -0.15) & (x < 0.12))
+            | ((np.abs(x - 0.12) < 0.02) & (np.abs(y) < 0.055))
+        )
+    )
+    bottle = cloud(
+        lambda x, y: (
+            ((np.abs(y) < 0.035) & (np.abs(x) < 0.09))
+            | ((np.abs(y) < 0.013) & (x > 0) & (x < 0.15))
+        )
+    )
+    apart = cloud(lambda x, y: ((x + 0.06) ** 2 + y**2 < r**2) | ((x - 0.06) ** 2 + y**2 < r**2))
+    assert split(hammer) == 0 and split(bottle) == 0 and split(apart) == 0

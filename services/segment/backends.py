@@ -28,9 +28,12 @@ Weights load in ``warm_up`` (the server reports SERVING only after it).
 5. fragments of one object cut by an occluder merge: same colour, and the pixels between their
    closest points belong to surfaces nearer to the camera than both (the occluder), with a world
    gap below ``max_occlusion_gap``;
-6. missing-depth pixels and near-table pixels at object rims join the adjacent region whose
+6. a region whose top-down footprint is two wide blobs joined at a narrow neck is split there
+   (two touching objects of one colour that meet without a depth edge: two cans of one height
+   whose tops touch; ``_split_necks``);
+7. missing-depth pixels and near-table pixels at object rims join the adjacent region whose
    colour they match (dropouts at depth edges would otherwise eat the silhouettes);
-7. per region: world cloud with radius outliers removed, geometric features and category
+8. per region: world cloud with radius outliers removed, geometric features and category
    probabilities from a small MLP (``category_model.pt``, trained on rendered views of the
    procedural families only: ``python -m benchmarks.segment --train-classifier 1200``); the
    same features give the kind of object (``label_model.pt``, ``--train-labels 800``) when a
@@ -126,6 +129,10 @@ class GeometricParams:
             depth-continuous.
         occlusion_color: fragments split by an occluder merge below this colour distance ...
         max_occlusion_gap: ... when their closest world points are at most this far apart.
+        split_cell: cell of the top-down footprint grid in which a region is split at a neck
+            (module docstring, step 6; 0 turns the split off).
+        split_min_peak: ... into parts whose footprints are each at least twice this wide ...
+        split_saddle: ... and whose neck is narrower than this fraction of the narrower part.
         min_area: smaller fragments are absorbed by a continuous neighbour or dropped.
         min_object_area: final regions smaller than this are not proposed.
         fill_iterations: pixel rings of missing or near-table pixels that regions may grow into.
@@ -147,6 +154,9 @@ class GeometricParams:
     merge_continuity: float = 0.3
     occlusion_color: float = 14.0
     max_occlusion_gap: float = 0.15
+    split_cell: float = 0.002
+    split_min_peak: float = 0.02
+    split_saddle: float = 0.45
     min_area: int = 25
     min_object_area: int = 40
     fill_iterations: int = 4
@@ -221,6 +231,182 @@ def _neighbour_pairs(idx: np.ndarray, w: int) -> tuple[np.ndarray, np.ndarray]:
     below = np.minimum(np.searchsorted(idx, idx + w), len(idx) - 1)
     down = np.flatnonzero(idx[below] == idx + w)
     return np.concatenate([right, down]), np.concatenate([right + 1, below[down]])
+
+
+def _split_necks(
+    labels: np.ndarray,
+    pts: np.ndarray,
+    img: np.ndarray,
+    depth: np.ndarray,
+    camera: Camera,
+    p: GeometricParams,
+) -> np.ndarray:
+    """(N,) foreground labels with each region split where its top-down footprint has a neck
+    (module docstring, step 6). ``_neck_parts`` finds the parts; the largest keeps the region's
+    label.
+
+    Args:
+        labels: (N,) labels of the foreground pixels; pts: their (N, 3) world points.
+        img: (H, W) the same labels as an image (-1 elsewhere); depth: the (H, W) depth.
+        camera: the (cropped) frame's camera, to look at the free space at a neck.
+        p: ``split_cell``, ``split_min_peak``, ``split_saddle``.
+    """
+    n = int(labels.max()) + 1
+    out = labels.copy()
+    next_label = n
+    order = np.argsort(labels, kind="stable")
+    bounds = np.searchsorted(labels[order], np.arange(n + 1))
+    for r in range(n):
+        sel = order[bounds[r] : bounds[r + 1]]
+
+        def seen_empty(xyz: np.ndarray, r: int = r) -> bool:
+            return _seen_empty(xyz, r, img, depth, camera)
+
+        part = _neck_parts(pts[sel], p.split_cell, p.split_min_peak, p.split_saddle, seen_empty)
+        kept, sizes = np.unique(part[part > 0], return_counts=True)
+        for q in kept[np.argsort(sizes)[::-1][1:]]:
+            out[sel[part == q]] = next_label
+            next_label += 1
+    return _compact(out) if next_label > n else out
+
+
+def _seen_empty(
+    xyz: np.ndarray, region: int, img: np.ndarray, depth: np.ndarray, camera: Camera
+) -> bool:
+    """Whether the camera sees through more of the (K, 3) world points (the observed depth
+    is beyond them: they are empty space) than it sees another region in front of them (an
+    occluder hides them). Points hidden by ``region`` itself count for neither."""
+    m = np.asarray(camera.camera_to_world, np.float64)
+    k = camera.intrinsics
+    pc = (xyz - m[:3, 3]) @ m[:3, :3]  # world -> camera (rows: x, y, z)
+    zc = pc[:, 2]
+    ok = zc > 1e-3
+    u = np.round(k.fx * pc[:, 0] / np.where(ok, zc, 1) + k.cx - 0.5).astype(int)
+    v = np.round(k.fy * pc[:, 1] / np.where(ok, zc, 1) + k.cy - 0.5).astype(int)
+    h, w = depth.shape
+    ok &= (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    d = depth[v[ok], u[ok]]
+    lab = img[v[ok], u[ok]]
+    beyond = ~np.isfinite(d) | (d > zc[ok] + 0.01)
+    hidden = np.isfinite(d) & (d < zc[ok] - 0.01) & (lab != region)
+    return int(beyond.sum()) > 0 and int(beyond.sum()) >= int(hidden.sum())
+
+
+def _neck_parts(
+    pts: np.ndarray, cell: float, min_peak: float, saddle: float, seen_empty
+) -> np.ndarray:
+    """(N,) part of each of a region's (N, 3) world points (finite: pixels with depth; 0:
+    none, or one part only).
+
+    Two touching objects of one colour whose surfaces meet without a depth edge (two cans of one
+    height, their tops touching at the rim) are one region after the pixel graph: depth noise is
+    as large as the gap at the point of contact. Seen from above they are two blobs joined at a
+    point. The points are binned on a ``cell`` grid in xy (closed, holes filled); the
+    footprint's distance transform has one basin per blob (watershed from its local maxima).
+    Two adjacent basins stay apart only when both are wide (peak distance >= ``min_peak``), the
+    widest point of their shared border (the saddle) is below ``saddle`` times the lower peak,
+    and the camera sees empty space in the notches beside the neck (``seen_empty`` of the empty
+    cells within the lower peak's distance of the saddle, inside the footprint's convex hull, at
+    the lower blob's top height): an occluder that hides a strip of one object makes a neck too,
+    but its notch is hidden, not seen empty. Other basins merge, highest saddle first. So a
+    hammer (its handle rises into its head) and a bottle lying down (its neck into its body)
+    stay whole; a region of several footprint blobs (an object cut by an occluder, step 5) is
+    not split at all, and specks of stray points stay with the region. scikit-image's watershed,
+    peak finder and convex hull do the image work; the merge order is the only part written
+    here."""
+    from skimage.feature import peak_local_max
+    from skimage.morphology import convex_hull_image
+    from skimage.segmentation import watershed
+
+    none = np.zeros(len(pts), np.int64)
+    if len(pts) < 50:
+        return none
+    # two blobs 2 * min_peak wide side by side need a footprint 4 * min_peak long, 2 wide
+    xy = pts[::8, :2] - pts[::8, :2].mean(0)
+    ext = np.ptp(xy @ np.linalg.eigh(xy.T @ xy)[1], axis=0)
+    if ext.min() < 2 * min_peak or ext.max() < 4 * min_peak:
+        return none
+    # a coarse grid of every 4th point first: most regions have one wide blob, cheap to see
+    for c, step in ((2 * cell, 4), (cell, 1)):
+        grid = _footprint_grid(pts[::step, :2], c, min_peak)
+        if grid is None:
+            return none
+        occ, dt, lo = grid
+        peaks = peak_local_max(
+            dt, min_distance=2, threshold_abs=min_peak - (c - cell), exclude_border=False
+        )
+        if len(peaks) < 2:
+            return none
+    ij = np.floor((pts[:, :2] - lo) / cell).astype(int)
+    shape = occ.shape
+    markers = np.zeros(shape, np.int32)
+    markers[tuple(peaks.T)] = np.arange(1, len(peaks) + 1)
+    basin = watershed(-dt, markers, mask=occ)
+    k = len(peaks) + 1
+    peak = np.zeros(k)
+    np.maximum.at(peak, basin.ravel(), dt.ravel())
+    of_point = basin[ij[:, 0], ij[:, 1]]
+    z_order = np.argsort(of_point, kind="stable")
+    z_bounds = np.searchsorted(of_point[z_order], np.arange(k + 1))
+
+    def top(q: int) -> float:  # 90th percentile height of the points of part q
+        zs = [pts[z_order[z_bounds[i] : z_bounds[i + 1]], 2] for i in range(k) if root[i] == q]
+        return float(np.percentile(np.concatenate(zs), 90))
+
+    # saddles: the widest point of each shared border (4-neighbour cells of two basins)
+    keys, widths, cells = [], [], []
+    for off, b1, b2, d1, d2 in (
+        ((0.5, 0.0), basin[:-1], basin[1:], dt[:-1], dt[1:]),
+        ((0.0, 0.5), basin[:, :-1], basin[:, 1:], dt[:, :-1], dt[:, 1:]),
+    ):
+        m = (b1 != b2) & (b1 > 0) & (b2 > 0)
+        keys.append(np.minimum(b1[m], b2[m]) * k + np.maximum(b1[m], b2[m]))
+        widths.append(np.minimum(d1[m], d2[m]))
+        cells.append(np.argwhere(m) + off)
+    key, width, cell_at = np.concatenate(keys), np.concatenate(widths), np.concatenate(cells)
+    o = np.lexsort((width, key))
+    o = o[np.r_[key[o][1:] != key[o][:-1], True]]  # per basin pair, its widest border cell
+    hull = convex_hull_image(occ)
+    gi, gj = np.nonzero(hull & ~occ)
+    root = np.arange(k)  # flat: root[i] is basin i's part
+    for t in o[np.argsort(-width[o], kind="stable")]:
+        ri, rj = root[key[t] // k], root[key[t] % k]
+        if ri == rj:
+            continue
+        low = min(peak[ri], peak[rj])
+        apart = low >= min_peak and width[t] < saddle * low
+        if apart:
+            c = cell_at[t]
+            near = (gi - c[0]) ** 2 + (gj - c[1]) ** 2 <= (low / cell) ** 2
+            notch = np.c_[(np.c_[gi[near], gj[near]] + 0.5) * cell + lo, np.zeros(near.sum())]
+            notch[:, 2] = min(top(ri), top(rj))
+            apart = bool(near.any()) and seen_empty(notch)
+        if not apart:
+            root[root == rj] = ri
+            peak[ri] = max(peak[ri], peak[rj])
+    part = root[of_point]
+    return part if len(np.unique(part[part > 0])) > 1 else none
+
+
+def _footprint_grid(xy: np.ndarray, cell: float, min_peak: float):
+    """(occupancy, distance transform in m, grid origin) of the (N, 2) world xy points on a
+    ``cell`` grid (closed, holes filled; of several blobs only a main one holding 95%), or None
+    when no part of it can be ``2 * min_peak`` wide or the region is several blobs."""
+    lo = xy.min(0) - 2 * cell
+    ij = np.floor((xy - lo) / cell).astype(int)
+    shape = tuple(ij.max(0) + 3)
+    if min(shape) * cell < 2 * min_peak or shape[0] * shape[1] > 500_000:
+        return None
+    occ = np.zeros(shape, bool)
+    occ[ij[:, 0], ij[:, 1]] = True
+    occ = ndimage.binary_fill_holes(ndimage.binary_closing(occ, iterations=1))
+    blob, nblob = ndimage.label(occ)
+    if nblob > 1:  # pieces of one occluded object (step 5): only the main blob, if any
+        area = np.bincount(blob.ravel())[1:]
+        if np.sort(area)[-2] >= 0.05 * area.sum():
+            return None
+        occ = blob == 1 + int(np.argmax(area))
+    return occ, ndimage.distance_transform_edt(occ) * cell, lo
 
 
 def _colour_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -386,6 +572,10 @@ class GeometricBackend(SegmentBackend):
         flab, fpts = flab.T, fpts.T  # (N, 3) views
         fl = self._merge(comp.astype(np.int32), (a, b, cont), flab, fpts, fheight)
         fl = self._merge_occluded(fl, flab, fheight, idx, pts, frame.depth)
+        if p.split_cell > 0:
+            img = labels.copy()
+            img.ravel()[idx] = fl
+            fl = _split_necks(fl, fpts, img, frame.depth, frame.camera, p)
         labels.ravel()[idx] = fl
         timings["merge"] = time.perf_counter() - t
         t = time.perf_counter()
