@@ -51,6 +51,9 @@ import numpy as np
 from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
+from skimage.feature import peak_local_max
+from skimage.morphology import convex_hull_image
+from skimage.segmentation import watershed
 
 from scgrasp.objects.model import CATEGORIES
 from scgrasp.types import Camera, CameraIntrinsics, RGBDFrame
@@ -314,10 +317,6 @@ def _neck_parts(
     not split at all, and specks of stray points stay with the region. scikit-image's watershed,
     peak finder and convex hull do the image work; the merge order is the only part written
     here."""
-    from skimage.feature import peak_local_max
-    from skimage.morphology import convex_hull_image
-    from skimage.segmentation import watershed
-
     none = np.zeros(len(pts), np.int64)
     if len(pts) < 50:
         return none
