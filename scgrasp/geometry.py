@@ -89,13 +89,9 @@ def observed_free(
     ``guard_px``: compare with the nearest depth within that many pixels of the point's pixel
     (a point at an object's silhouette can fall on a pixel whose centre ray just missed it).
     """
-    k = intrinsics
-    world_to_cam = np.linalg.inv(camera_to_world)
-    cam = transform_points(world_to_cam, np.asarray(points, dtype=np.float64))
-    z = cam[:, 2]
-    free = np.zeros(len(cam), dtype=bool)
-    front = z > 1e-6
-    if not front.any():
+    row, col, z, inside = pixels_of(points, intrinsics, camera_to_world, depth.shape)
+    free = np.zeros(len(z), dtype=bool)
+    if not inside.any():
         return free
     if guard_px > 0:
         from scipy.ndimage import minimum_filter
@@ -103,16 +99,27 @@ def observed_free(
         known = np.where(np.isfinite(depth) & (depth > 0), depth, np.inf)
         near = minimum_filter(known, size=2 * guard_px + 1, mode="nearest")
         depth = np.where(np.isfinite(near), near, np.nan)
-    hp, wp = depth.shape
-    zf = z[front]
-    u = ((cam[front, 0] / zf) * k.fx + k.cx) * (wp / k.width)
-    v = ((cam[front, 1] / zf) * k.fy + k.cy) * (hp / k.height)
-    col, row = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
-    inside = (col >= 0) & (col < wp) & (row >= 0) & (row < hp)
-    d = np.full(len(zf), np.nan)
+    d = np.full(len(z), np.nan)
     d[inside] = depth[row[inside], col[inside]]
     ok = np.isfinite(d) & (d > 0)
-    res = np.zeros(len(zf), dtype=bool)
-    res[ok] = zf[ok] < d[ok] - margin
-    free[front] = res
+    free[ok] = z[ok] < d[ok] - margin
     return free
+
+
+def pixels_of(
+    points: np.ndarray, intrinsics, camera_to_world: np.ndarray, shape: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(row, col, z, inside) of world points (N, 3) in an (H', W') image that may be any
+    downsampling of the camera's ``intrinsics`` image: the pixel each point falls in, its
+    camera z, and whether it lies in front of the camera and inside the image."""
+    k = intrinsics
+    cam = transform_points(np.linalg.inv(camera_to_world), np.asarray(points, dtype=np.float64))
+    z = cam[:, 2]
+    front = z > 1e-6
+    zs = np.where(front, z, 1.0)
+    hp, wp = shape
+    u = ((cam[:, 0] / zs) * k.fx + k.cx) * (wp / k.width)
+    v = ((cam[:, 1] / zs) * k.fy + k.cy) * (hp / k.height)
+    col, row = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
+    inside = front & (col >= 0) & (col < wp) & (row >= 0) & (row < hp)
+    return row, col, z, inside

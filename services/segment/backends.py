@@ -55,6 +55,7 @@ from skimage.feature import peak_local_max
 from skimage.morphology import convex_hull_image
 from skimage.segmentation import watershed
 
+from scgrasp.geometry import pixels_of
 from scgrasp.objects.model import CATEGORIES
 from scgrasp.types import Camera, CameraIntrinsics, RGBDFrame
 from services.segment.grounding import linear_to_lab, srgb_to_lab
@@ -279,19 +280,10 @@ def _seen_empty(
     """Whether the camera sees through more of the (K, 3) world points (the observed depth
     is beyond them: they are empty space) than it sees another region in front of them (an
     occluder hides them). Points hidden by ``region`` itself count for neither."""
-    m = np.asarray(camera.camera_to_world, np.float64)
-    k = camera.intrinsics
-    pc = (xyz - m[:3, 3]) @ m[:3, :3]  # world -> camera (rows: x, y, z)
-    zc = pc[:, 2]
-    ok = zc > 1e-3
-    u = np.round(k.fx * pc[:, 0] / np.where(ok, zc, 1) + k.cx - 0.5).astype(int)
-    v = np.round(k.fy * pc[:, 1] / np.where(ok, zc, 1) + k.cy - 0.5).astype(int)
-    h, w = depth.shape
-    ok &= (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    d = depth[v[ok], u[ok]]
-    lab = img[v[ok], u[ok]]
-    beyond = ~np.isfinite(d) | (d > zc[ok] + 0.01)
-    hidden = np.isfinite(d) & (d < zc[ok] - 0.01) & (lab != region)
+    row, col, z, ok = pixels_of(xyz, camera.intrinsics, camera.camera_to_world, depth.shape)
+    d, lab, zc = depth[row[ok], col[ok]], img[row[ok], col[ok]], z[ok]
+    beyond = ~np.isfinite(d) | (d > zc + 0.01)
+    hidden = np.isfinite(d) & (d < zc - 0.01) & (lab != region)
     return int(beyond.sum()) > 0 and int(beyond.sum()) >= int(hidden.sum())
 
 
@@ -347,6 +339,7 @@ def _neck_parts(
     of_point = basin[ij[:, 0], ij[:, 1]]
     z_order = np.argsort(of_point, kind="stable")
     z_bounds = np.searchsorted(of_point[z_order], np.arange(k + 1))
+    root = np.arange(k)  # flat: root[i] is basin i's part
 
     def top(q: int) -> float:  # 90th percentile height of the points of part q
         zs = [pts[z_order[z_bounds[i] : z_bounds[i + 1]], 2] for i in range(k) if root[i] == q]
@@ -367,7 +360,6 @@ def _neck_parts(
     o = o[np.r_[key[o][1:] != key[o][:-1], True]]  # per basin pair, its widest border cell
     hull = convex_hull_image(occ)
     gi, gj = np.nonzero(hull & ~occ)
-    root = np.arange(k)  # flat: root[i] is basin i's part
     for t in o[np.argsort(-width[o], kind="stable")]:
         ri, rj = root[key[t] // k], root[key[t] % k]
         if ri == rj:
