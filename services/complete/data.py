@@ -973,9 +973,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sdf-samples", type=int, default=None)
     ap.add_argument("--drops", type=int, default=None)
     ap.add_argument("--workers", type=int, default=1)
+    d = DataConfig()
+    ap.add_argument(
+        "--occlusion-prob", type=float, default=d.occlusion_prob, help="views with an occluder"
+    )
+    ap.add_argument(
+        "--max-removed",
+        type=float,
+        default=d.max_removed,
+        help="an occluded view loses r ~ U(0, this) of the object's visible pixels",
+    )
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", stream=sys.stdout)
-    cfg = DataConfig()
+    cfg = DataConfig(occlusion_prob=a.occlusion_prob, max_removed=a.max_removed)
     if a.sdf_samples:
         cfg.sdf_samples = a.sdf_samples
     if a.drops:
