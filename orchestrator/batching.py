@@ -17,6 +17,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future
+from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
@@ -34,6 +35,11 @@ class Cancelled(ScgraspError):
     """The caller went away before its item was computed."""
 
     code = grpc.StatusCode.CANCELLED
+
+
+#: how long after its deadline a caller still waits for a batch it rode in (whose downstream
+#: call a more patient item's deadline bounds) before it gives up with DEADLINE_EXCEEDED
+RESULT_GRACE_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -133,8 +139,15 @@ class Batcher(Generic[T, R]):
     def __call__(self, value: T, deadline: float | None = None, is_cancelled=None) -> R:
         """Submit and wait for the result (raising the item's exception)."""
         fut = self.submit(value, deadline, is_cancelled)
-        timeout = None if deadline is None else max(deadline - self._clock(), 0.0) + 5.0
-        return fut.result(timeout=timeout)
+        timeout = None if deadline is None else max(deadline - self._clock(), 0.0) + RESULT_GRACE_S
+        try:
+            return fut.result(timeout=timeout)
+        except FutureTimeout:
+            # the batch this item rode in outlived the item's deadline (a more patient item
+            # set the downstream call's): the caller's deadline, not an internal error
+            raise DeadlineExceeded(
+                f"queue {self.name}: no result {RESULT_GRACE_S} s after the request's deadline"
+            ) from None
 
     def check_room(self) -> None:
         """Raise what ``submit`` would raise now (ResourceExhausted, Unavailable): lets a caller

@@ -53,7 +53,19 @@ class OrchestratorConfig(BaseModel):
     deadline_margin_s: float = Field(0.05, ge=0, description="kept back from downstream calls")
     top_k: int = Field(5, ge=1, le=100)
     cone_deg: float = Field(40.0, gt=0, le=180)
-    num_grasps: int = Field(64, ge=1, le=1000, description="grasps asked of the grasp service")
+    num_grasps: int = Field(
+        64,
+        ge=1,
+        le=200,
+        description="grasps asked of the grasp service (at most its GraspParams.max_grasps_limit, "
+        "200)",
+    )
+    max_hypotheses: int = Field(
+        16,
+        ge=1,
+        description="PlanOptions.num_hypotheses above this is refused before any work (the "
+        "completion services' InferenceConfig.max_hypotheses)",
+    )
     scene_points: int = Field(4096, ge=0, description="scene points sent for collision checks")
     pick_more: int = Field(
         5,

@@ -7,6 +7,7 @@ cloud for collision checks, the ranking)."""
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -42,6 +43,7 @@ from scgrasp.errors import (
     Unavailable,
 )
 from scgrasp.geometry import backproject, pool_depth
+from scgrasp.grippers import GRIPPERS
 from scgrasp.objects import CATEGORIES
 from scgrasp.ranking import in_cone, rank_grasps
 from scgrasp.types import Plane, PointCloud, RGBDFrame
@@ -235,6 +237,7 @@ class Pipeline:
         timings: dict[str, float] = {}
         opts = request.options
         self.segment_queue.check_room()  # overloaded: refuse before any work
+        self.check_options(opts)
         if not request.prompt.strip():
             raise InvalidArgument("prompt", "must not be empty")
         if request.category and request.category not in CATEGORIES:
@@ -353,6 +356,37 @@ class Pipeline:
         except grpc.RpcError as e:
             raise _downstream("executor", self.config.executor, e) from e
 
+    def check_options(self, opts: orchestrator_pb2.PlanOptions, pick: bool = False) -> None:
+        """``InvalidArgument`` naming ``options.<field>`` for options no stage could honour,
+        before anything is queued (0 / empty = the default, see the proto)."""
+        if opts.completion not in orchestrator_pb2.CompletionMode.values():
+            raise InvalidArgument(
+                "options.completion",
+                f"unknown mode {opts.completion}; known: "
+                f"{dict(orchestrator_pb2.CompletionMode.items())}",
+            )
+        if not 0 <= opts.top_k <= 100:
+            raise InvalidArgument("options.top_k", f"must be in [0, 100], got {opts.top_k}")
+        if not (math.isfinite(opts.cone_deg) and 0.0 <= opts.cone_deg <= 180.0):
+            raise InvalidArgument(
+                "options.cone_deg", f"must be in [0, 180] degrees, got {opts.cone_deg}"
+            )
+        hmax = self.config.max_hypotheses
+        if not 0 <= opts.num_hypotheses <= hmax:
+            raise InvalidArgument(
+                "options.num_hypotheses", f"must be in [0, {hmax}], got {opts.num_hypotheses}"
+            )
+        if opts.gripper and opts.gripper not in GRIPPERS:
+            raise InvalidArgument(
+                "options.gripper", f"unknown gripper {opts.gripper!r}; known: {sorted(GRIPPERS)}"
+            )
+        if pick and opts.gripper not in ("", "franka"):
+            raise InvalidArgument(
+                "options.gripper",
+                f"Pick executes on the executor's Franka Panda hand: 'franka' (or empty), not "
+                f"{opts.gripper!r}",
+            )
+
     def pick(
         self,
         request: orchestrator_pb2.PickRequest,
@@ -364,6 +398,7 @@ class Pipeline:
         ``pick_fallback``) the ranked grasps on the observed points. ``no_fallback``: the top K
         only (the paper's protocol)."""
         t0 = time.monotonic()
+        self.check_options(request.options, pick=True)  # before the executor captures
         stub = self.executor()
         address = self.config.executor
         try:

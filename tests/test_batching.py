@@ -156,3 +156,20 @@ def test_close_fails_pending_and_refuses_new():
         pending.result(5)
     with pytest.raises(Unavailable):
         b.submit(3)
+
+
+def test_a_batch_that_outlives_the_deadline_is_deadline_exceeded(monkeypatch):
+    """A caller whose batch (bounded by a more patient item's deadline) is still running
+    after its own deadline and the grace gets DEADLINE_EXCEEDED, not an internal timeout."""
+    import orchestrator.batching as batching
+
+    monkeypatch.setattr(batching, "RESULT_GRACE_S", 0.05)
+    gate = threading.Event()
+    b = Batcher("slow", lambda items: (gate.wait(5), items)[1], BatchSettings(max_batch_size=1))
+    t = time.perf_counter()
+    with pytest.raises(DeadlineExceeded, match="queue slow"):
+        b("x", deadline=time.monotonic() + 0.1)
+    assert time.perf_counter() - t < 1.0
+    gate.set()
+    assert b("y") == "y"  # the worker survived the abandoned item
+    b.close()

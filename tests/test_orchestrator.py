@@ -192,6 +192,27 @@ def test_bad_input_and_deadlines(stack):
     with pytest.raises(grpc.RpcError) as e:
         orch.PlanGrasps(req, timeout=10)
     assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT and "category" in e.value.details()
+    # options no stage could honour: refused before any work, naming options.<field>
+    bad = {
+        "completion": 7,
+        "top_k": -3,
+        "cone_deg": float("nan"),
+        "num_hypotheses": 17,
+        "gripper": "suction",
+    }
+    for field, value in bad.items():
+        req = _plan(frame)
+        setattr(req.options, field, value)
+        with pytest.raises(grpc.RpcError) as e:
+            orch.PlanGrasps(req, timeout=10)
+        assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT, field
+        assert f"options.{field}" in e.value.details(), e.value.details()
+    req = opb.PickRequest(prompt="green apple")
+    req.options.gripper = "robotiq_2f85"  # known, but Pick executes on the Panda
+    with pytest.raises(grpc.RpcError) as e:
+        orch.Pick(req, timeout=10)
+    assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+    assert "options.gripper" in e.value.details()
     with pytest.raises(grpc.RpcError) as e:
         orch.PlanGrasps(_plan(frame), timeout=0.05)
     assert e.value.code() == grpc.StatusCode.DEADLINE_EXCEEDED
