@@ -151,6 +151,32 @@ def test_bad_requests_name_the_field_and_server_keeps_serving(stub):
     assert code == invalid and details.startswith("seed")
     code, details = _code(s.Reset, pb.ResetRequest(objects=[pb.ObjectSpec(category="chair")]))
     assert code == invalid and "objects[0].category" in details
+    code, details = _code(
+        s.Reset, pb.ResetRequest(objects=[pb.ObjectSpec(category="can", variant="xyz")])
+    )
+    assert code == invalid and "objects[0].variant" in details and "soda" in details
+    import trimesh
+
+    cube = trimesh.creation.box((0.05, 0.05, 0.05))
+    for name, value in (("density", -5.0), ("friction", float("nan")), ("rgba", [2.0, 0.5])):
+        inline = pb.InlineObject(mesh=convert.to_mesh(cube.vertices, cube.faces))
+        if name == "rgba":
+            inline.rgba.extend(value)
+        else:
+            setattr(inline, name, value)
+        req = pb.ResetRequest(objects=[pb.ObjectSpec(category="box", inline=inline)])
+        code, details = _code(s.Reset, req)
+        assert code == invalid and f"objects[0].inline.{name}" in details, details
+
+    # a scene that cannot be built (one object cannot be hidden to a hard clutter's 20-40%):
+    # FAILED_PRECONDITION, and the world it rebuilt holds no scene now, not the old one's state
+    s.Reset(_single("box", 1000031))
+    hard = _single("box", 1000031)
+    hard.clutter = pb.CLUTTER_HARD
+    code, details = _code(s.Reset, hard)
+    assert code == grpc.StatusCode.FAILED_PRECONDITION and "clutter" in details
+    code, details = _code(s.Capture, pb.CaptureRequest())
+    assert code == grpc.StatusCode.FAILED_PRECONDITION and "Reset" in details
 
     s.Reset(_single("box", 1000031))
     code, details = _code(s.Execute, pb.ExecuteRequest())

@@ -268,7 +268,8 @@ class Executor:
     # ------------------------------------------------------------------ reset
 
     def reset(self, spec: ResetSpec) -> SceneInfo:
-        """Build and settle a new scene; replaces the current one."""
+        """Build and settle a new scene; replaces the current one. When none can be built
+        (FailedPrecondition), no scene is loaded afterwards: each attempt rebuilt the world."""
         if spec.layout not in LAYOUTS:
             raise InvalidArgument("layout", f"unknown layout {spec.layout!r}; known: {LAYOUTS}")
         if spec.clutter not in CLUTTER_LEVELS:
@@ -298,10 +299,15 @@ class Executor:
                     break
                 except SceneError as e:
                     errors.append(str(e))
+                except Exception:
+                    self._state = None  # the world was reset for the attempt: no scene now
+                    raise
             if scene is None:
+                # every attempt rebuilt the world: the previous scene is gone, not kept
+                self._state = None
                 raise FailedPrecondition(
                     f"clutter: cannot build a {spec.clutter} scene from "
-                    f"these objects ({errors[-1]})"
+                    f"these objects ({errors[-1]}); no scene is loaded now: Reset again"
                 )
             self.panda.reset(self.panda.home_q, self.panda.params.finger_max)
             self._state = _State(spec, scene, scene_seed=seed)

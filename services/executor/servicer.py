@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -10,7 +11,7 @@ from scgrasp import convert
 from scgrasp.api.v1 import executor_pb2 as pb
 from scgrasp.api.v1 import executor_pb2_grpc, types_pb2
 from scgrasp.errors import InvalidArgument
-from scgrasp.objects import CATEGORIES
+from scgrasp.objects import CATEGORIES, VARIANTS
 from services.executor.core import (
     LAYOUTS,
     MAX_SEED,
@@ -45,6 +46,12 @@ def _object_request(spec: pb.ObjectSpec, field: str) -> ObjectRequest:
         raise InvalidArgument(
             f"{field}.category", f"unknown category {spec.category!r}; known: {list(CATEGORIES)}"
         )
+    if spec.variant and spec.variant not in VARIANTS[spec.category]:
+        raise InvalidArgument(
+            f"{field}.variant",
+            f"unknown {spec.category} variant {spec.variant!r}; "
+            f"known: {list(VARIANTS[spec.category])}",
+        )
     source = spec.WhichOneof("source")
     if source is None:
         return ObjectRequest(spec.category, seed=None, variant=spec.variant or None)
@@ -59,7 +66,15 @@ def _object_request(spec: pb.ObjectSpec, field: str) -> ObjectRequest:
         return ObjectRequest(spec.category, catalog_name=spec.catalog_name)
     inline = spec.inline
     mesh = convert.from_mesh(inline.mesh, f"{field}.inline.mesh")
+    if len(inline.rgba) not in (0, 4) or not all(0.0 <= c <= 1.0 for c in inline.rgba):
+        raise InvalidArgument(
+            f"{field}.inline.rgba", f"must be empty or 4 values in [0, 1], got {list(inline.rgba)}"
+        )
     rgba = tuple(inline.rgba) if len(inline.rgba) == 4 else (0.6, 0.6, 0.6, 1.0)
+    limits = (("density", inline.density, 20_000.0), ("friction", inline.friction, 10.0))
+    for name, value, hi in limits:
+        if not (math.isfinite(value) and 0.0 <= value <= hi):  # 0 = the category's default
+            raise InvalidArgument(f"{field}.inline.{name}", f"must be in [0, {hi:g}], got {value}")
     return ObjectRequest(
         spec.category,
         inline=dict(
