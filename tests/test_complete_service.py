@@ -204,6 +204,29 @@ def test_request_level_errors_and_still_serving(random_server):
     assert len(ok.results) == 1
 
 
+def test_unloadable_checkpoint_is_failed_precondition_naming_the_file(tmp_path):
+    """A truncated checkpoint (a copy in progress, a bad file) is FAILED_PRECONDITION naming
+    the category and the file, on every request until the file loads; the server keeps serving."""
+    (tmp_path / "bowl.pt").write_bytes(b"PK\x03\x04 truncated")
+    handle = start(CompleteConfig(checkpoints=tmp_path))
+    channel = grpc.insecure_channel(handle.address, options=OPTS)
+    stub = complete_pb2_grpc.CompleteServiceStub(channel)
+    try:
+        p, cam = _sphere_view()
+        for _ in range(2):
+            code, details = _code(
+                stub.Complete, pb.CompleteRequest(category="bowl", items=[_item(p, cam)])
+            )
+            assert code == grpc.StatusCode.FAILED_PRECONDITION, details
+            assert "bowl" in details and str(tmp_path / "bowl.pt") in details
+        h = health_pb2_grpc.HealthStub(channel)
+        status = h.Check(health_pb2.HealthCheckRequest()).status
+        assert status == health_pb2.HealthCheckResponse.SERVING
+    finally:
+        channel.close()
+        handle.stop(0)
+
+
 # --------------------------------------------------------------------------- real checkpoints
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import torch
 
-from scgrasp.errors import NotFound
+from scgrasp.errors import FailedPrecondition, NotFound
 from services.complete.inference import MODE_DIFFUSION, MODE_FALLBACK, Completer, InferenceConfig
 from services.complete.model import load_checkpoint
 
@@ -136,10 +136,15 @@ class ModelRegistry:
     def get(self, category: str) -> Completer:
         """The category's ``Completer``, loading (or reloading a changed file) on first use.
 
-        Raises ``NotFound`` (listing the known categories) when there is no such checkpoint.
+        Raises ``NotFound`` (listing the known categories) when there is no such checkpoint,
+        ``FailedPrecondition`` naming the file when it cannot be loaded (the next request tries
+        again: a file being copied in loads once it is whole).
         """
         path = self._path(category)
-        mtime = path.stat().st_mtime
+        try:
+            mtime = path.stat().st_mtime
+        except FileNotFoundError:  # removed since the scan
+            raise NotFound(f"category: the checkpoint of {category!r} ({path}) is gone") from None
         with self._lock:
             hit = self._cache.get(category)
             if hit is not None and hit[0] == mtime:
@@ -152,8 +157,15 @@ class ModelRegistry:
                 if hit is not None and hit[0] == mtime:
                     return hit[1]
             t0 = time.perf_counter()
-            model, meta = load_checkpoint(path)
-            completer = Completer(model, meta, self.config)
+            try:
+                model, meta = load_checkpoint(path)
+                completer = Completer(model, meta, self.config)
+            except Exception as e:  # truncated, mid-copy, or not this code's checkpoint
+                log.warning("cannot load %s: %s", path, e)
+                raise FailedPrecondition(
+                    f"category: the checkpoint of {category!r} ({path}) cannot be loaded: "
+                    f"{type(e).__name__}: {e}"[:500]
+                ) from e
             log.info(
                 "loaded %s from %s in %.2fs (mode %s)",
                 category,
