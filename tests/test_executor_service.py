@@ -191,6 +191,10 @@ def test_bad_requests_name_the_field_and_server_keeps_serving(stub):
     g = convert.to_grasp(Grasp(np.eye(4), 0.5, 0.5))
     code, details = _code(s.Execute, pb.ExecuteRequest(candidates=[g]))
     assert code == invalid and "candidates[0].width" in details
+    g = convert.to_grasp(Grasp(np.eye(4), 0.05, 0.5))
+    g.gripper = "robotiq_2f85"
+    code, details = _code(s.Execute, pb.ExecuteRequest(candidates=[g]))
+    assert code == invalid and "candidates[0].gripper" in details
     code, details = _code(s.Execute, pb.ExecuteRequest(candidates=[g], target_id="nope"))
     assert code in (invalid, grpc.StatusCode.NOT_FOUND)
     # still serving

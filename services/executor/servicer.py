@@ -198,6 +198,12 @@ class ExecutorServicer(executor_pb2_grpc.ExecutorServiceServicer):
                 raise InvalidArgument(
                     f"candidates[{i}].pose.frame", f"must be 'world', got {g.frame!r}"
                 )
+            if g.gripper != "franka":  # the arm here carries the Panda hand
+                raise InvalidArgument(
+                    f"candidates[{i}].gripper",
+                    f"the executor's arm carries the Franka Panda hand: 'franka' (or empty), "
+                    f"not {g.gripper!r}",
+                )
         if request.hold_s < 0 or request.hold_s > 60 or not np.isfinite(request.hold_s):
             raise InvalidArgument("hold_s", f"must be in [0, 60], got {request.hold_s}")
         result = self._core.execute(
