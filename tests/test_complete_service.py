@@ -204,6 +204,32 @@ def test_request_level_errors_and_still_serving(random_server):
     assert len(ok.results) == 1
 
 
+def test_a_poisoned_batch_is_completed_item_by_item(random_server, monkeypatch):
+    """A fault injected into the batch (no real input is known to crash it) that one item
+    (seed 13) triggers: the batch is redone item by item, that item carries INTERNAL naming it,
+    the others are completed."""
+    from services.complete.inference import Completer
+
+    real = Completer.complete
+
+    def faulty(self, observations, resolution=0):
+        if any(o.seed == 13 for o in observations):
+            raise RuntimeError("injected fault")
+        return real(self, observations, resolution)
+
+    monkeypatch.setattr(Completer, "complete", faulty)
+    stub, _ = random_server
+    p, cam = _sphere_view()
+    items = [_item(p, cam, seed=s) for s in (1, 13, 2)]
+    resp = stub.Complete(
+        pb.CompleteRequest(category="bottle", items=items, resolution=17), timeout=120
+    )
+    codes = [r.error.code for r in resp.results]
+    assert codes == [0, grpc.StatusCode.INTERNAL.value[0], 0]
+    assert "items[1]" in resp.results[1].error.message
+    assert resp.results[0].HasField("mesh") and resp.results[2].HasField("mesh")
+
+
 def test_unloadable_checkpoint_is_failed_precondition_naming_the_file(tmp_path):
     """A truncated checkpoint (a copy in progress, a bad file) is FAILED_PRECONDITION naming
     the category and the file, on every request until the file loads; the server keeps serving."""

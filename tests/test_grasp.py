@@ -360,3 +360,26 @@ def test_logistic_scorer_fits_calibrates_and_round_trips(tmp_path):
     # it ranks: higher true success probability, higher score
     hi, lo = p[logit > 2].mean(), p[logit < -1].mean()
     assert hi > lo + 0.3
+
+
+def test_an_item_that_fails_unexpectedly_fails_only_itself(stub, monkeypatch):
+    """A fault injected into one item's generation (no real input is known to crash it): that
+    item's result carries INTERNAL naming it, the other item keeps its grasps, the server
+    serves on."""
+    from services.grasp.core import GraspGenerator
+
+    real = GraspGenerator.generate
+
+    def faulty(self, req):
+        if req.seed == 13:
+            raise RuntimeError("injected fault")
+        return real(self, req)
+
+    monkeypatch.setattr(GraspGenerator, "generate", faulty)
+    _, pts, nrm = _can()
+    (ok, bad), resp = _generate(stub, _item(pts, nrm, seed=1), _item(pts, nrm, seed=13))
+    assert len(ok) >= 1 and not bad
+    err = resp.results[1].error
+    assert err.code == grpc.StatusCode.INTERNAL.value[0]
+    assert "items[1]" in err.message and "RuntimeError" in err.message
+    assert resp.results[0].error.code == 0

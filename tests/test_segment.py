@@ -154,6 +154,27 @@ def test_unknown_words_never_crash(stub, scenes):
     assert len(res.prompts[2].instances) >= 1
 
 
+def test_an_item_that_fails_unexpectedly_fails_only_itself(stub, scenes, monkeypatch):
+    """A fault injected into one item (no real frame is known to crash the segmenter): its
+    result carries INTERNAL naming it, the other item is segmented."""
+    from services.segment.core import Segmenter
+
+    real = Segmenter.segment
+
+    def faulty(self, frame, prompts, *args, **kw):
+        if prompts[0] == "poison":
+            raise RuntimeError("injected fault")
+        return real(self, frame, prompts, *args, **kw)
+
+    monkeypatch.setattr(Segmenter, "segment", faulty)
+    frame = _frame(scenes["A"][1])
+    req = pb.SegmentRequest(items=[_item(frame, ["poison"]), _item(frame, ["pringles can"])])
+    res = stub.Segment(req, timeout=30).results
+    assert res[0].error.code == grpc.StatusCode.INTERNAL.value[0]
+    assert "items[0]" in res[0].error.message and "RuntimeError" in res[0].error.message
+    assert res[1].error.code == 0 and res[1].prompts[0].instances
+
+
 def test_grounding_parses_synonyms_and_instance_words():
     g = Grounder()
     assert g.parse("pringles can").category == "can"

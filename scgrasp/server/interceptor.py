@@ -1,5 +1,5 @@
-"""The one place that maps domain errors to gRPC status codes, and records the standard
-grpc_server_* metrics for every unary call."""
+"""The one place that maps domain errors to gRPC status codes (of a call, and of one item of a
+batch: ``item_error``), and records the standard grpc_server_* metrics for every unary call."""
 
 from __future__ import annotations
 
@@ -9,9 +9,24 @@ import time
 import grpc
 from prometheus_client import CollectorRegistry, Counter, Histogram
 
+from scgrasp.api.v1 import types_pb2
 from scgrasp.errors import ScgraspError
 
 log = logging.getLogger(__name__)
+
+
+def item_error(e: Exception, field: str) -> types_pb2.ItemError:
+    """The ``ItemError`` of one batch item that failed (the other items keep their results):
+    a ``ScgraspError`` keeps its code and message; anything else is INTERNAL naming ``field``
+    (e.g. ``items[3]``) and the exception's type, and is logged with its traceback."""
+    if isinstance(e, ScgraspError):
+        return types_pb2.ItemError(code=e.code.value[0], message=str(e))
+    log.error("unhandled error in %s", field, exc_info=e)
+    return types_pb2.ItemError(
+        code=grpc.StatusCode.INTERNAL.value[0],
+        message=f"{field}: internal error: {type(e).__name__}: {e}",
+    )
+
 
 _BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0)
 

@@ -9,6 +9,7 @@ stage-1 fallback produced the results is sent as trailing metadata ``scgrasp-com
 
 from __future__ import annotations
 
+import logging
 import time
 
 import grpc
@@ -18,9 +19,12 @@ from scgrasp import convert
 from scgrasp.api.v1 import complete_pb2 as pb
 from scgrasp.api.v1 import complete_pb2_grpc, types_pb2
 from scgrasp.errors import InvalidArgument
+from scgrasp.server.interceptor import item_error
 from scgrasp.types import Plane, PointCloud
 from services.complete.inference import CompletionResult, Observation
 from services.complete.registry import ModelRegistry
+
+log = logging.getLogger(__name__)
 
 SERVICE_NAME = pb.DESCRIPTOR.services_by_name["CompleteService"].full_name
 #: Most items per request.
@@ -129,10 +133,22 @@ class CompleteServicer(complete_pb2_grpc.CompleteServiceServicer):
         ]
         completer = self.registry.get(request.category)  # NotFound lists the known ones
         t1 = time.perf_counter()
-        results = completer.complete(obs, resolution=r)
+        try:
+            results = completer.complete(obs, resolution=r)
+        except Exception:  # one poisoned item must not fail the others: each on its own
+            log.warning("a batch of %d %s items failed: item by item", len(obs), request.category)
+            results = []
+            for i, o in enumerate(obs):
+                try:
+                    results.append(completer.complete([o], resolution=r)[0])
+                except Exception as e:
+                    results.append(item_error(e, f"items[{i}]"))
         t2 = time.perf_counter()
         resp = pb.CompleteResponse()
         for res in results:
+            if isinstance(res, types_pb2.ItemError):
+                resp.results.append(pb.CompleteResult(error=res))
+                continue
             msg = result_pb(res)
             msg.timings.seconds["decode_request"] = (t1 - t0) / len(obs)
             resp.results.append(msg)

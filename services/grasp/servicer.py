@@ -7,8 +7,9 @@ import time
 from scgrasp import convert
 from scgrasp.api.v1 import grasp_pb2 as pb
 from scgrasp.api.v1 import grasp_pb2_grpc, types_pb2
-from scgrasp.errors import InvalidArgument, ScgraspError
+from scgrasp.errors import InvalidArgument
 from scgrasp.grippers import GRIPPERS
+from scgrasp.server.interceptor import item_error
 from services.grasp.core import GraspGenerator, GraspRequest
 
 SERVICE_NAME = pb.DESCRIPTOR.services_by_name["GraspService"].full_name
@@ -90,17 +91,13 @@ class GraspServicer(grasp_pb2_grpc.GraspServiceServicer):
             work.append(req)
         decode_s = (time.perf_counter() - t0) / len(work)
         resp = pb.GenerateResponse()
-        for req in work:
+        for i, req in enumerate(work):
             if context is not None and not context.is_active():
                 break  # the client went away: stop working
             try:
                 out = self.core.generate(req)
-            except ScgraspError as e:
-                resp.results.append(
-                    pb.GenerateResult(
-                        error=types_pb2.ItemError(code=e.code.value[0], message=str(e))
-                    )
-                )
+            except Exception as e:  # this item only: the others keep their results
+                resp.results.append(pb.GenerateResult(error=item_error(e, f"items[{i}]")))
                 continue
             res = result_pb(out.grasps, out.timings)
             res.timings.seconds["decode_request"] = decode_s

@@ -10,6 +10,7 @@ from scgrasp import convert
 from scgrasp.api.v1 import segment_pb2 as pb
 from scgrasp.api.v1 import segment_pb2_grpc, types_pb2
 from scgrasp.errors import InvalidArgument
+from scgrasp.server.interceptor import item_error
 from scgrasp.types import PointCloud
 from services.segment.core import (
     MAX_INSTANCES,
@@ -75,10 +76,14 @@ class SegmentServicer(segment_pb2_grpc.SegmentServiceServicer):
             work.append((frame, prompts))
         decode_s = time.perf_counter() - t0
         resp = pb.SegmentResponse()
-        for frame, prompts in work:
+        for i, (frame, prompts) in enumerate(work):
             if context is not None and not context.is_active():
                 break  # the client went away: stop working
-            out = self.core.segment(frame, prompts, k, request.with_point_cloud)
+            try:
+                out = self.core.segment(frame, prompts, k, request.with_point_cloud)
+            except Exception as e:  # this item only: the others keep their results
+                resp.results.append(pb.SegmentResult(error=item_error(e, f"items[{i}]")))
+                continue
             res = result_pb(out, request.with_point_cloud)
             res.timings.seconds["decode_request"] = decode_s / len(work)
             resp.results.append(res)
