@@ -181,7 +181,8 @@ def main(argv: list[str] | None = None) -> int:
         "--merge",
         nargs="+",
         metavar="JSON",
-        help="no trials: merge the trials of earlier runs (e.g. one per category group) into one",
+        help="no trials: merge the trials of earlier runs (e.g. one per category group) into one; "
+        "a later file's (category, completion) groups replace an earlier file's",
     )
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
@@ -264,11 +265,20 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def merge(paths: list[str], name: str) -> int:
-    """One result from the trials of several runs (same code, disjoint categories)."""
+    """One result from the trials of several runs: the trials of each (category, completion)
+    group from the last run that has that group."""
     import json
 
     runs = [json.loads(Path(p).read_text()) for p in paths]
-    rows = [r for run in runs for r in run["trials"]]
+    # a later run's trials replace an earlier run's of the same (category, completion) group
+    # (e.g. one category re-run with a new checkpoint)
+    groups: dict[tuple[str, bool], list[dict]] = {}
+    for run in runs:
+        mine: dict[tuple[str, bool], list[dict]] = {}
+        for r in run["trials"]:
+            mine.setdefault((r["category"], bool(r["completion"])), []).append(r)
+        groups.update(mine)
+    rows = [r for group in groups.values() for r in group]
     settings = dict(runs[0]["settings"])
     settings["categories"] = [c for c in CATEGORIES if any(r["category"] == c for r in rows)]
     settings["merged_from"] = [
