@@ -91,6 +91,14 @@ def _settings(s: StageBatching) -> BatchSettings:
     return BatchSettings(s.max_batch_size, s.max_delay_ms / 1000.0, s.max_queue, s.workers)
 
 
+#: A category no one has heard of asks the completion services again (ListCategories) at most
+#: this often, so a seventh category trained while the stack runs is found without a restart,
+#: and a stream of unknown names costs no more than one small call per interval.
+CATEGORY_REFRESH_S = 10.0
+#: Time given to each completion service's ListCategories.
+CATEGORY_LIST_TIMEOUT_S = 1.0
+
+
 class Pipeline:
     """Plans and picks. Thread-safe: every gRPC handler thread calls plan()/pick()."""
 
@@ -100,6 +108,10 @@ class Pipeline:
         self._channels: dict[str, grpc.Channel] = {}
         self._lock = threading.Lock()
         self._complete_queues: dict[str, Batcher] = {}
+        # the paper's six, those configured by name, and (once asked) those the completion
+        # services list: a bounded set, so clients cannot grow queues and metric labels at will
+        self._categories = set(CATEGORIES) | {c for c in config.complete if c != "*"}
+        self._categories_checked = -math.inf
         self.segment_queue = Batcher(
             "segment",
             self._segment_batch,
@@ -180,6 +192,36 @@ class Pipeline:
                 self._complete_queues[category] = q
             return q
 
+    def check_category(self, category: str) -> None:
+        """NOT_FOUND naming ``category`` unless a completion service serves it. Names beyond the
+        paper's six and the configured ones are looked up in the services' ListCategories (at
+        most every ``CATEGORY_REFRESH_S``); a service that does not answer is skipped."""
+        if category in self._categories:
+            return
+        now = time.monotonic()
+        with self._lock:
+            stale = now - self._categories_checked >= CATEGORY_REFRESH_S
+            if stale:
+                self._categories_checked = now
+        if stale:
+            found: set[str] = set()
+            for address in sorted(set(self.config.complete.values())):
+                stub = complete_pb2_grpc.CompleteServiceStub(self._channel(address))
+                try:
+                    listed = stub.ListCategories(
+                        complete_pb2.ListCategoriesRequest(), timeout=CATEGORY_LIST_TIMEOUT_S
+                    )
+                except grpc.RpcError as e:
+                    log.warning("ListCategories at %s: %s", address, e.code().name)
+                    continue
+                found.update(c.category for c in listed.categories)
+            with self._lock:
+                self._categories |= found
+        if category not in self._categories:
+            raise NotFound(
+                f"category: unknown category {category!r}; known: {sorted(self._categories)}"
+            )
+
     def _complete_batch(self, category: str, address: str, items: list[_Work]) -> list:
         stub = complete_pb2_grpc.CompleteServiceStub(self._channel(address))
         req = complete_pb2.CompleteRequest(category=category, items=[w.message for w in items])
@@ -240,10 +282,8 @@ class Pipeline:
         self.check_options(opts)
         if not request.prompt.strip():
             raise InvalidArgument("prompt", "must not be empty")
-        if request.category and request.category not in CATEGORIES:
-            raise InvalidArgument(
-                "category", f"unknown category {request.category!r}; known: {list(CATEGORIES)}"
-            )
+        if request.category:
+            self.check_category(request.category)
         frame = convert.from_frame(request.frame, "frame")  # validate before queueing
         completion = opts.completion != orchestrator_pb2.COMPLETION_OFF
 

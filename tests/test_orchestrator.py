@@ -191,7 +191,8 @@ def test_bad_input_and_deadlines(stack):
     req.category = "chair"
     with pytest.raises(grpc.RpcError) as e:
         orch.PlanGrasps(req, timeout=10)
-    assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT and "category" in e.value.details()
+    assert e.value.code() == grpc.StatusCode.NOT_FOUND and "category" in e.value.details()
+    assert "'apple'" in e.value.details()  # lists the known ones
     # options no stage could honour: refused before any work, naming options.<field>
     bad = {
         "completion": 7,
@@ -245,3 +246,32 @@ def test_downstream_stopped_is_unavailable_and_recovers(stack):
             if time.monotonic() > deadline:
                 raise
             time.sleep(0.5)
+
+
+def test_a_seventh_category_is_one_file(stack, tmp_path, monkeypatch):
+    """A category beyond the paper's six is served as soon as its checkpoint is in the
+    completion service's folder: the orchestrator asks the services (ListCategories) about a
+    name it does not know, and routes it; a name no service lists stays NOT_FOUND."""
+    import shutil
+
+    import orchestrator.pipeline
+    from services.complete.server import CompleteConfig
+
+    _, _, _, frame = stack
+    monkeypatch.setattr(orchestrator.pipeline, "CATEGORY_REFRESH_S", 0.0)
+    shutil.copy(CompleteConfig().checkpoints / "apple.pt", tmp_path / "apple.pt")
+    s = start_stack(with_executor=False, checkpoints=tmp_path)
+    try:
+        orch = orchestrator_pb2_grpc.OrchestratorServiceStub(make_channel(s.address))
+        req = _plan(frame, opb.COMPLETION_ON)
+        req.category = "fruit"
+        with pytest.raises(grpc.RpcError) as e:
+            orch.PlanGrasps(req, timeout=60)
+        assert e.value.code() == grpc.StatusCode.NOT_FOUND and "'fruit'" in e.value.details()
+        shutil.copy(tmp_path / "apple.pt", tmp_path / "fruit.pt")  # "trained" while it runs
+        r = orch.PlanGrasps(req, timeout=120)
+        assert r.category == "fruit"
+        assert r.completed.faces.shape and r.completed.faces.shape[0] > 100
+        assert r.grasps
+    finally:
+        s.stop()
