@@ -311,9 +311,9 @@ class Pipeline:
                 seed=opts.seed,
             )
             if self.config.free_space_pool:
-                # a frame smaller than the pool's blocks is pooled by its own size
-                pool = min(self.config.free_space_pool, *frame.depth.shape)
-                citem.depth.CopyFrom(convert.to_tensor(pool_depth(frame.depth, pool)))
+                citem.depth.CopyFrom(
+                    convert.to_tensor(pool_depth(frame.depth, self.config.free_space_pool))
+                )
             done = self._complete_queue(category)(_Work(citem, deadline), deadline, is_cancelled)
             timings["complete"] = time.monotonic() - t
             resp.completed.CopyFrom(done.mesh)

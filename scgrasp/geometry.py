@@ -60,9 +60,11 @@ def pool_depth(depth: np.ndarray, factor: int) -> np.ndarray:
     ``factor`` block of an (H, W) metric depth image (NaN where the block has none).
 
     The nearest, not the mean: free space read from the pooled image is then never claimed
-    behind a surface any pixel of the block saw (conservative at silhouettes).
+    behind a surface any pixel of the block saw (conservative at silhouettes). An image smaller
+    than ``factor`` is pooled by its own size (never an empty result).
     """
     d = np.asarray(depth, dtype=np.float32)
+    factor = min(factor, *d.shape)
     if factor <= 1:
         return np.where(np.isfinite(d) & (d > 0), d, np.nan).astype(np.float32)
     h, w = d.shape[0] // factor, d.shape[1] // factor

@@ -17,6 +17,9 @@ def test_pool_depth_keeps_the_nearest_valid_depth():
     assert p.shape == (2, 3)
     assert p[0, 0] == 1.5 and p[1, 0] == 2.0
     assert np.isnan(p[1, 2]) and not np.isnan(p[0, 2])
+    # smaller than one block: pooled by its own size, never an empty image
+    tiny = pool_depth(d[:3, :2], 4)
+    assert tiny.shape == (1, 1) and tiny[0, 0] == 1.5
 
 
 def test_observed_free_in_front_of_a_wall_only():
