@@ -216,7 +216,7 @@ class Pipeline:
                     continue
                 found.update(c.category for c in listed.categories)
             with self._lock:
-                self._categories |= found
+                self._categories = self._categories | found  # a new set: readers take no lock
         if category not in self._categories:
             raise NotFound(
                 f"category: unknown category {category!r}; known: {sorted(self._categories)}"
