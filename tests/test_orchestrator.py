@@ -145,41 +145,58 @@ def _check_chain(r, no_fallback: bool) -> str:
     return "fallback" if _executed(r.fallback_attempts) else "none"
 
 
+def _scene(seed: int, category: str, clutter=epb.CLUTTER_HARD) -> epb.ResetRequest:
+    return epb.ResetRequest(seed=seed, layout="random", clutter=clutter,
+                            target_category=category, depth_noise=True)  # fmt: skip
+
+
+#: Scenes whose top grasps often do not plan (bench pick's trials: seed, category, prompt,
+#: clutter, top K asked for): tried in order until one executes a next-ranked grasp.
+MORE_CANDIDATES = [
+    (1300004, "apple", "yellow apple", epb.CLUTTER_HARD, 5),
+    (1300000, "apple", "red apple", epb.CLUTTER_NORMAL, 1),
+    (1300001, "apple", "green apple", epb.CLUTTER_HARD, 1),
+    (1300007, "apple", "red apple", epb.CLUTTER_HARD, 1),
+    (1301007, "bottle", "navy blue bottle", epb.CLUTTER_HARD, 1),
+]
+
+
 def test_pick_tries_more_grasps_then_the_observed_points_only_when_nothing_moved(stack):
     """When none of the top K grasps plans, the next ranked grasps of the completed shape are
     tried, then the grasps on the observed points; each only when nothing was executed before,
-    and neither when the request asks for the paper's protocol (``no_fallback``). Scenes (at
-    this commit's checkpoints, scorer and grasp checks): apple 1300004 at hard clutter, where
-    the top 5 do not plan and a next one does (bench pick's trial at 927e6c3; 1300010 did until
-    session 14's grasp proposals, 1300001 until the grasps' observed-points check); bowl 1402007
-    at hard clutter (26 % visible), whose completed shape gives no grasp at all, and a grasp on
-    the observed points holds it. They depend on the models: after retraining, pick others from
-    bench pick's trials (``more_grasps`` > 0, ``fallback_grasps`` > 0)."""
+    and neither when the request asks for the paper's protocol (``no_fallback``).
+
+    Which grasps plan in a given scene depends on the checkpoints and on the machine's floating
+    point (the same commit gave a next-ranked grasp in apple 1300004 on one machine and the
+    observed points on another), so the "more" stage is sought among a few candidate scenes
+    (``MORE_CANDIDATES``) until one executes it; every Pick on the way must keep the chain's
+    invariants. The observed points are exercised by bowl 1402007 at hard clutter (26 %
+    visible), whose completed shape has given no grasp at all, and a grasp on the observed
+    points holds it; with ``no_fallback`` it gets none of either."""
     _, ex, orch, _ = stack
-    used = {}
-    cases = [
-        ("apple", epb.ResetRequest(seed=1300004, layout="random", clutter=epb.CLUTTER_HARD,
-                                   target_category="apple", depth_noise=True), "yellow apple"),
-        ("bowl", epb.ResetRequest(seed=1402007, layout="random", clutter=epb.CLUTTER_HARD,
-                                  target_category="bowl", depth_noise=True), "beige bowl"),
-    ]  # fmt: skip
-    for name, reset, prompt in cases:
-        for no_fallback in (False, True) if name == "apple" else (False,):
-            ex.Reset(reset, timeout=120)
-            r = orch.Pick(
-                opb.PickRequest(
-                    prompt=prompt,
-                    options=opb.PlanOptions(seed=reset.seed),
-                    no_fallback=no_fallback,
-                ),
-                timeout=300,
-            )
-            stage = _check_chain(r, no_fallback)
-            if not no_fallback:
-                used[name] = stage
-    assert used == {"apple": "more", "bowl": "fallback"}, (
-        f"the scenes no longer exercise the chain ({used}): pick others for this test"
-    )
+    stages = []
+    for seed, category, prompt, clutter, top_k in MORE_CANDIDATES:
+        ex.Reset(_scene(seed, category, clutter), timeout=120)
+        options = opb.PlanOptions(seed=seed, top_k=top_k)
+        r = orch.Pick(opb.PickRequest(prompt=prompt, options=options), timeout=300)
+        stages.append((seed, top_k, _check_chain(r, no_fallback=False)))
+        if stages[-1][2] == "more":
+            break
+    assert stages[-1][2] == "more", f"no candidate scene executed a next-ranked grasp: {stages}"
+
+    for no_fallback in (False, True):
+        ex.Reset(_scene(1402007, "bowl"), timeout=120)
+        r = orch.Pick(
+            opb.PickRequest(
+                prompt="beige bowl", options=opb.PlanOptions(seed=1402007), no_fallback=no_fallback
+            ),
+            timeout=300,
+        )
+        stage = _check_chain(r, no_fallback)
+        assert stage == ("none" if no_fallback else "fallback"), (
+            f"bowl 1402007 (no_fallback={no_fallback}) no longer exercises the chain ({stage}): "
+            "pick another scene from bench pick's trials (fallback_grasps > 0)"
+        )
 
 
 def test_bad_input_and_deadlines(stack):
