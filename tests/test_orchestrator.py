@@ -151,13 +151,16 @@ def _scene(seed: int, category: str, clutter=epb.CLUTTER_HARD) -> epb.ResetReque
 
 
 #: Scenes whose top grasps often do not plan (bench pick's trials: seed, category, prompt,
-#: clutter, top K asked for): tried in order until one executes a next-ranked grasp.
-MORE_CANDIDATES = [
+#: clutter, top K asked for): tried in order until one executes a next-ranked grasp and one
+#: falls back to the observed points.
+CHAIN_CANDIDATES = [
     (1300004, "apple", "yellow apple", epb.CLUTTER_HARD, 5),
     (1300000, "apple", "red apple", epb.CLUTTER_NORMAL, 1),
     (1300001, "apple", "green apple", epb.CLUTTER_HARD, 1),
     (1300007, "apple", "red apple", epb.CLUTTER_HARD, 1),
     (1301007, "bottle", "navy blue bottle", epb.CLUTTER_HARD, 1),
+    (1300001, "apple", "green apple", epb.CLUTTER_HARD, 5),
+    (1402007, "bowl", "beige bowl", epb.CLUTTER_HARD, 5),
 ]
 
 
@@ -168,35 +171,30 @@ def test_pick_tries_more_grasps_then_the_observed_points_only_when_nothing_moved
 
     Which grasps plan in a given scene depends on the checkpoints and on the machine's floating
     point (the same commit gave a next-ranked grasp in apple 1300004 on one machine and the
-    observed points on another), so the "more" stage is sought among a few candidate scenes
-    (``MORE_CANDIDATES``) until one executes it; every Pick on the way must keep the chain's
-    invariants. The observed points are exercised by bowl 1402007 at hard clutter (26 %
-    visible), whose completed shape has given no grasp at all, and a grasp on the observed
-    points holds it; with ``no_fallback`` it gets none of either."""
+    observed points on another; bowl 1402007 fell back until session 19's bowl checkpoint), so
+    the scenes are sought among a few candidates (``CHAIN_CANDIDATES``) until one executes a
+    next-ranked grasp and one falls back; every Pick on the way must keep the chain's
+    invariants. The scene that fell back, asked again with ``no_fallback``, gets neither."""
     _, ex, orch, _ = stack
     stages = []
-    for seed, category, prompt, clutter, top_k in MORE_CANDIDATES:
-        ex.Reset(_scene(seed, category, clutter), timeout=120)
+    fell_back = None
+    for seed, category, prompt, clutter, top_k in CHAIN_CANDIDATES:
+        reset = _scene(seed, category, clutter)
+        ex.Reset(reset, timeout=120)
         options = opb.PlanOptions(seed=seed, top_k=top_k)
         r = orch.Pick(opb.PickRequest(prompt=prompt, options=options), timeout=300)
         stages.append((seed, top_k, _check_chain(r, no_fallback=False)))
-        if stages[-1][2] == "more":
+        if stages[-1][2] == "fallback" and fell_back is None:
+            fell_back = (reset, prompt, options)
+        if {"more", "fallback"} <= {st for _, _, st in stages}:
             break
-    assert stages[-1][2] == "more", f"no candidate scene executed a next-ranked grasp: {stages}"
-
-    for no_fallback in (False, True):
-        ex.Reset(_scene(1402007, "bowl"), timeout=120)
-        r = orch.Pick(
-            opb.PickRequest(
-                prompt="beige bowl", options=opb.PlanOptions(seed=1402007), no_fallback=no_fallback
-            ),
-            timeout=300,
-        )
-        stage = _check_chain(r, no_fallback)
-        assert stage == ("none" if no_fallback else "fallback"), (
-            f"bowl 1402007 (no_fallback={no_fallback}) no longer exercises the chain ({stage}): "
-            "pick another scene from bench pick's trials (fallback_grasps > 0)"
-        )
+    assert {"more", "fallback"} <= {st for _, _, st in stages}, (
+        f"the candidate scenes no longer exercise the chain: {stages}"
+    )
+    reset, prompt, options = fell_back
+    ex.Reset(reset, timeout=120)
+    r = orch.Pick(opb.PickRequest(prompt=prompt, options=options, no_fallback=True), timeout=300)
+    assert _check_chain(r, no_fallback=True) == "none"
 
 
 def test_bad_input_and_deadlines(stack):
