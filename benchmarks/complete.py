@@ -258,23 +258,23 @@ def _png(path: Path, examples: dict, levels: list[str], categories: list[str]) -
     plt.close(fig)
 
 
-def batch_cost(completer, observations: list, sizes=(1, 4, 16), repeats: int = 2) -> dict:
-    """Per-object wall seconds of ``completer.complete`` at each batch size (best of repeats),
+def batch_cost(completer, observations: list, sizes=(1, 4, 16), rounds: int = 4) -> dict:
+    """Per-object wall seconds of ``completer.complete`` at each batch size (best of ``rounds``),
     every size over the same ``max(sizes)`` observations (in batches of that size): objects
     differ in cost (a bowl's thin-wall level, an easy view's denser band), so batch 1 measured
-    on other objects than batch 16 compared the objects as much as the batching."""
-    out = {}
+    on other objects than batch 16 compared the objects as much as the batching. The sizes are
+    interleaved, each round in the reverse order of the one before (1, 4, 16, then 16, 4, 1), so
+    a host whose speed drifts during the measurement favours no size."""
     n = max(sizes)
     pool = [observations[i % len(observations)] for i in range(n)]
-    for b in sizes:
-        best = np.inf
-        for _ in range(repeats):
+    best = dict.fromkeys(sizes, np.inf)
+    for r in range(rounds):
+        for b in sizes if r % 2 == 0 else sizes[::-1]:
             t0 = time.perf_counter()
             for i in range(0, n, b):
                 completer.complete(pool[i : i + b])
-            best = min(best, (time.perf_counter() - t0) / n)
-        out[str(b)] = best
-    return out
+            best[b] = min(best[b], (time.perf_counter() - t0) / n)
+    return {str(b): t for b, t in best.items()}
 
 
 def main(argv: list[str] | None = None) -> int:
