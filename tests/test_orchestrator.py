@@ -176,19 +176,21 @@ def test_pick_tries_more_grasps_then_the_observed_points_only_when_nothing_moved
     next-ranked grasp and one falls back; every Pick on the way must keep the chain's
     invariants. The scene that fell back, asked again with ``no_fallback``, gets neither."""
     _, ex, orch, _ = stack
-    stages = []
+    stages, seen = [], set()
     fell_back = None
     for seed, category, prompt, clutter, top_k in CHAIN_CANDIDATES:
         reset = _scene(seed, category, clutter)
         ex.Reset(reset, timeout=120)
         options = opb.PlanOptions(seed=seed, top_k=top_k)
         r = orch.Pick(opb.PickRequest(prompt=prompt, options=options), timeout=300)
-        stages.append((seed, top_k, _check_chain(r, no_fallback=False)))
-        if stages[-1][2] == "fallback" and fell_back is None:
+        stage = _check_chain(r, no_fallback=False)
+        stages.append((seed, top_k, stage))
+        seen.add(stage)
+        if stage == "fallback" and fell_back is None:
             fell_back = (reset, prompt, options)
-        if {"more", "fallback"} <= {st for _, _, st in stages}:
+        if {"more", "fallback"} <= seen:
             break
-    assert {"more", "fallback"} <= {st for _, _, st in stages}, (
+    assert {"more", "fallback"} <= seen, (
         f"the candidate scenes no longer exercise the chain: {stages}"
     )
     reset, prompt, options = fell_back
