@@ -57,6 +57,26 @@ def test_dataset_grows_keeping_built_shapes(dataset, tmp_path):
     assert D._reusable_manifest(out, "box", "train", None, 7, VIEWS, other, cube) is None
 
 
+def test_views_cut_by_the_cube_are_counted_and_warned(dataset, tmp_path, caplog):
+    """Each view records the fraction of its surface outside the cube; a cube too small for the
+    category cuts every view, and data generation says so."""
+    out, manifest = dataset
+    cube = D.Cube.for_category("box")
+    for s in manifest["shapes"]:
+        with np.load(out / s["file"]) as z:
+            surf = z["surface_points"]
+        outside = np.any((surf < cube.lo) | (surf > cube.hi), axis=-1).mean(-1)
+        np.testing.assert_allclose(s["outside_cube_fractions"], outside, atol=1e-4)
+    assert manifest["stats"]["views_cut_by_cube"] == 0.0
+    cfg = D.DataConfig(sdf_samples=SDF, partial_points=PARTIAL, drops=12)
+    with caplog.at_level("WARNING", logger=D.log.name):
+        small = D.build_dataset(
+            "box", 1, VIEWS, tmp_path / "small", cfg=cfg, seed=7, cube_half=0.03
+        )
+    assert small["stats"]["views_cut_by_cube"] == 1.0
+    assert "outside the box cube" in caplog.text and "--cube-half" in caplog.text
+
+
 def _canonical_mesh(z, v: int) -> trimesh.Trimesh:
     can_obj = np.linalg.inv(z["world_from_canonical"][v]) @ z["world_from_object"][v]
     verts = z["mesh_vertices"] @ can_obj[:3, :3].T + can_obj[:3, 3]

@@ -59,6 +59,11 @@ CUBE_HALF: dict[str, float] = {
     "hammer": 0.24,
 }
 DEFAULT_CUBE_HALF = 0.20
+#: A view counts as cut by the cube when more than this fraction of its surface samples fall
+#: outside (manifest ``stats.views_cut_by_cube``); data generation warns when more than
+#: ``CUT_VIEWS_WARN`` of the views are cut.
+CUT_VIEW_FRACTION = 0.01
+CUT_VIEWS_WARN = 0.01
 CUBE_Z_MIN = -0.02
 #: The cube is shifted away from the camera (+x) by this fraction of its half-size: the hidden
 #: part of an object lies behind its visible points, so shapes reach further along +x than -x.
@@ -748,6 +753,7 @@ def build_shape(
         "view_seconds": [round(v.seconds, 4) for v in vs],
         "visible_fraction": [round(v.visible_fraction, 4) for v in vs],
         "outside_cube_fraction": max(v.outside_cube_fraction for v in vs),
+        "outside_cube_fractions": [round(v.outside_cube_fraction, 4) for v in vs],
     }
     return arrays, summary
 
@@ -834,6 +840,20 @@ def build_dataset(
     shapes = [summaries[i] for i in range(num_shapes)]
     view_s = [t for s in shapes for t in s["view_seconds"]]
     vis = [v for s in shapes for v in s["visible_fraction"]]
+    # per view where the manifest has it (shapes kept from an older manifest: their maximum)
+    outside = [
+        f for s in shapes for f in s.get("outside_cube_fractions", [s["outside_cube_fraction"]])
+    ]
+    cut = float(np.mean(np.asarray(outside) > CUT_VIEW_FRACTION))
+    if cut > CUT_VIEWS_WARN:
+        log.warning(
+            "%.1f%% of the views have more than %.0f%% of the surface outside the %s cube "
+            "(half %.3f m): the completions of such views are cut off; consider --cube-half",
+            100 * cut,
+            100 * CUT_VIEW_FRACTION,
+            category,
+            cube.half,
+        )
     manifest = {
         "format_version": FORMAT_VERSION,
         "category": category,
@@ -859,6 +879,7 @@ def build_dataset(
         "stats": {
             "visible_fraction_mean": round(float(np.mean(vis)), 4),
             "outside_cube_fraction_max": max(s["outside_cube_fraction"] for s in shapes),
+            "views_cut_by_cube": round(cut, 4),
         },
         "shapes": shapes,
     }
