@@ -43,6 +43,7 @@ import trimesh
 
 from benchmarks.common import RESULTS, md_table, percentiles, write_results
 from scgrasp.geometry import pool_depth
+from services.complete.data import CUT_VIEW_FRACTION
 
 log = logging.getLogger(__name__)
 
@@ -131,6 +132,28 @@ class Template:
     points: np.ndarray
     normals: np.ndarray
     kind: str
+
+
+def model_cube(completer, category: str):
+    """The normalisation cube the category's model was trained with (its checkpoint's), else the
+    category's default."""
+    from services.complete.data import Cube
+
+    if completer is None:
+        return Cube.for_category(category)
+    cfg = completer.model.cfg
+    return Cube(half=float(cfg.cube_half), center=tuple(float(v) for v in cfg.cube_center))
+
+
+def outside_cube(gt_pts: np.ndarray, obs_pts: np.ndarray, camera_position, cube) -> float:
+    """Fraction of the ground-truth surface samples outside ``cube`` in the canonical frame the
+    model builds from this observation: what no completion by that model can reach."""
+    from services.complete.data import canonical_from_observation
+    from services.complete.inference import transform
+
+    w_c = canonical_from_observation(obs_pts, camera_position)
+    p = transform(np.linalg.inv(w_c), gt_pts)
+    return float(np.mean(np.any((p < cube.lo) | (p > cube.hi), axis=1)))
 
 
 def category_template(category: str, cube, shapes: int = 50, grid: int = 41) -> Template:
@@ -490,6 +513,9 @@ def main(argv: list[str] | None = None) -> int:
                     rows.append(row)
                     continue
                 row["chamfer_partial_mm"], row["fscore_partial"] = chamfer_fscore(obs_pts, gt_pts)
+                row["gt_outside_cube"] = outside_cube(
+                    gt_pts, obs_pts, cam[:3, 3], model_cube(completer, cat)
+                )
                 tm = place_template(templates[cat], obs_pts, cam[:3, 3], seed)
                 tp = surface_samples(tm, POINTS, seed + 1)
                 row["chamfer_template_mm"], row["fscore_template"] = chamfer_fscore(tp, gt_pts)
@@ -628,6 +654,24 @@ def main(argv: list[str] | None = None) -> int:
             lv: _mean([float(r["success"]) for r in rows if r["level"] == lv and "mode" in r])
             for lv in levels
         },
+        "views_cut_by_cube": {
+            lv: {
+                c: _mean(
+                    [
+                        float(r["gt_outside_cube"] > CUT_VIEW_FRACTION)
+                        for r in rows
+                        if r["level"] == lv and r["category"] == c and "gt_outside_cube" in r
+                    ]
+                )
+                for c in cats
+            }
+            for lv in levels
+        },
+        "views_cut_by_cube_definition": (
+            f"fraction of scenes with more than {CUT_VIEW_FRACTION:.0%} of the ground-truth "
+            "surface samples outside the model's normalisation cube, placed as the model places "
+            "it from the observation (no completion can reach those)"
+        ),
         "chamfer_mm_partial_baseline": table("chamfer_partial_mm"),
         "chamfer_mm_template_baseline": table("chamfer_template_mm"),
         "chamfer_mm_mirror_hull_baseline": table("chamfer_mirror_mm"),
@@ -680,6 +724,7 @@ def main(argv: list[str] | None = None) -> int:
                     "template": data["chamfer_mm_template_baseline"][lv][c],
                     "mirror_hull": data["chamfer_mm_mirror_hull_baseline"][lv][c],
                     "success": _mean([float(r["success"]) for r in sel if "mode" in r]),
+                    "cut": sum(r.get("gt_outside_cube", 0.0) > CUT_VIEW_FRACTION for r in sel),
                 }
             )
     md.append(
@@ -695,12 +740,15 @@ def main(argv: list[str] | None = None) -> int:
                 "template",
                 "mirror_hull",
                 "success",
+                "cut",
             ],
         )
     )
     md += [
         "",
-        "(partial / template / mirror_hull: Chamfer mm of the baselines; empty: no checkpoint)",
+        "(partial / template / mirror_hull: Chamfer mm of the baselines; empty: no checkpoint; "
+        f"cut: scenes with more than {CUT_VIEW_FRACTION:.0%} of the ground truth outside the "
+        "model's cube)",
         "",
         f"Latency per request (1 item, {a.hypotheses} hypotheses, in-process, torch "
         f"{a.threads} thread): p50 {lat['p50']:.0f} ms, p99 {lat['p99']:.0f} ms. "
