@@ -56,7 +56,9 @@ CUBE_HALF: dict[str, float] = {
     "can": 0.17,
     "bottle": 0.20,
     "box": 0.22,
-    "hammer": 0.24,
+    # 0.24 cut 3.1% of the occluded training views (a 35 cm hammer seen by its head: the handle
+    # end up to 33 cm from the visible footprint), 0.28 cuts 0.5% (session 20)
+    "hammer": 0.28,
 }
 DEFAULT_CUBE_HALF = 0.20
 #: A view counts as cut by the cube when more than this fraction of its surface samples fall
