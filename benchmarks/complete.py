@@ -152,8 +152,7 @@ def outside_cube(gt_pts: np.ndarray, obs_pts: np.ndarray, camera_position, cube)
     from services.complete.inference import transform
 
     w_c = canonical_from_observation(obs_pts, camera_position)
-    p = transform(np.linalg.inv(w_c), gt_pts)
-    return float(np.mean(np.any((p < cube.lo) | (p > cube.hi), axis=1)))
+    return cube.outside_fraction(transform(np.linalg.inv(w_c), gt_pts))
 
 
 def category_template(category: str, cube, shapes: int = 50, grid: int = 41) -> Template:

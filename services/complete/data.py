@@ -100,6 +100,10 @@ class Cube:
         """(3,) upper corner, metres."""
         return np.asarray(self.center) + self.half
 
+    def outside_fraction(self, points: np.ndarray) -> float:
+        """Fraction of the (N, 3) canonical-frame ``points`` outside the cube."""
+        return float(np.mean(np.any((points < self.lo) | (points > self.hi), axis=1)))
+
 
 # --------------------------------------------------------------------------- settings
 
@@ -678,7 +682,7 @@ def simulate_view(
         .compute_signed_distance(o3d.core.Tensor(q), nsamples=cfg.sign_rays)
         .numpy()
     )
-    outside = float(np.mean(np.any((surf < cube.lo) | (surf > cube.hi), axis=1)))
+    outside = cube.outside_fraction(surf)
     return View(
         partial_points=partial[sel].astype(np.float32),
         partial_count=n_p,
