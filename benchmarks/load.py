@@ -24,7 +24,9 @@ the rejected ones must be answered RESOURCE_EXHAUSTED fast (reported: how many, 
 latency p50/p99/max), the accepted ones still complete. It runs once per
 ``--overload-processes`` value (default 1, then 4): the same clients as threads of one
 load-generator process, then of four (one GIL per 48 clients instead of per 192; the last is
-the headline).
+the headline). A refused client backs off 1 s with jitter (``--overload-jitter``, 0.5: uniform
+0.5-1.5 s), as real clients do; one more run without jitter (the clients refused together retry
+together, a synchronised herd of 128) is recorded as ``overload_herd`` (``--no-herd``: not).
 """
 
 from __future__ import annotations
@@ -66,10 +68,13 @@ def _client_worker(
     out,
     backoff_s: float = 0.0,
     per_client_channels: bool = True,
+    backoff_jitter: float = 0.0,
 ) -> None:
     """Child process: `concurrency` threads send PlanGrasps for `seconds` after a warm-up; a
-    thread whose request failed waits `backoff_s` before the next (overload). Each thread is
-    one client with its own connection (``per_client_channels``; else all share one).
+    thread whose request failed waits `backoff_s` before the next (overload), times a uniform
+    draw from [1 - `backoff_jitter`, 1 + `backoff_jitter`] (0: exactly `backoff_s`, so clients
+    refused together come back together). Each thread is one client with its own connection
+    (``per_client_channels``; else all share one).
     The request goes out as the bytes it was serialized to once (as load generators such as ghz
     do), so the generator's own serialization of the frame on every call is not in the measured
     latency (it had put the overload's rejection p99 at 780 ms: orchestrator/README.md)."""
@@ -86,7 +91,8 @@ def _client_worker(
     results = []
     lock = threading.Lock()
 
-    def loop():
+    def loop(index: int):
+        rng = np.random.default_rng([os.getpid(), index])
         plan = shared
         if per_client_channels:
             plan = plan_stub(make_channel(address, own_connection=True))
@@ -104,9 +110,9 @@ def _client_worker(
                 with lock:
                     results.append((t0, t1, code, details))
             if code != "OK" and backoff_s:
-                time.sleep(backoff_s)
+                time.sleep(backoff_s * rng.uniform(1 - backoff_jitter, 1 + backoff_jitter))
 
-    threads = [threading.Thread(target=loop) for _ in range(concurrency)]
+    threads = [threading.Thread(target=loop, args=(i,)) for i in range(concurrency)]
     for t in threads:
         t.start()
     for t in threads:
@@ -232,6 +238,7 @@ def run_level(
     backoff_s=0.0,
     per_client_channels=True,
     processes=1,
+    backoff_jitter=0.0,
 ) -> dict:
     """``concurrency`` clients for ``seconds`` after ``warmup_s``, as threads of ``processes``
     load-generator processes (the clients split evenly between them)."""
@@ -250,6 +257,7 @@ def run_level(
             q,
             backoff_s,
             per_client_channels,
+            backoff_jitter,
         )
         procs.append(ctx.Process(target=_client_worker, args=args))
     for p in procs:
@@ -318,6 +326,15 @@ def sweep(
         target.stop()
 
 
+#: The overload clients' back-off after a rejection is 1 s times a uniform draw from
+#: [1 - jitter, 1 + jitter], as real clients randomise theirs (gRPC's own connection back-off
+#: jitters by 0.2, its retry policy draws the whole delay at random: gRFC A6). Without it
+#: (jitter 0) the 128 clients refused together come back together each second, a herd whose
+#: p99 is the time to refuse all 128 at once and whether a stall of the saturated 2-core
+#: machine (~50-150 ms, in every process at once) happens to fall on one of its waves.
+OVERLOAD_JITTER = 0.5
+
+
 def overload(
     start: Callable[[bool], Target],
     clients: int,
@@ -327,11 +344,13 @@ def overload(
     request_bytes,
     per_client_channels: bool = True,
     processes: int = 1,
+    jitter: float = OVERLOAD_JITTER,
 ) -> dict:
     """More clients than the stack holds (the stage queues, ``max_queue`` each, and the
-    orchestrator's ``max_concurrent_rpcs``), each sending again at once after an answer and 1 s
-    after a rejection: how fast RESOURCE_EXHAUSTED comes while the stack is full. The clients
-    are threads of ``processes`` load-generator processes."""
+    orchestrator's ``max_concurrent_rpcs``), each sending again at once after an answer and
+    1 s (times a uniform draw from [1 - ``jitter``, 1 + ``jitter``]) after a rejection: how fast
+    RESOURCE_EXHAUSTED comes while the stack is full. The clients are threads of ``processes``
+    load-generator processes."""
     target = start(True)
     try:
         row = run_level(
@@ -344,10 +363,12 @@ def overload(
             1.0,
             per_client_channels,
             processes,
+            jitter,
         )
     finally:
         target.stop()
     row["generator_processes"] = processes
+    row["backoff_jitter"] = jitter
     results = row.pop("results")
     rejected = [1e3 * (r[1] - r[0]) for r in results if r[2] == "RESOURCE_EXHAUSTED"]
     row["rejected_latency_ms"] = {
@@ -359,7 +380,8 @@ def overload(
     )[:5]
     rl = row["rejected_latency_ms"]
     print(
-        f"overload c={clients} ({processes} generator processes): codes {row['status_codes']}, "
+        f"overload c={clients} ({processes} generator processes, jitter {jitter}): "
+        f"codes {row['status_codes']}, "
         f"rejected p50 {rl['p50']:.1f} ms, "
         f"p99 {rl['p99']:.1f}, max {rl['max']:.1f}",
         flush=True,
@@ -442,6 +464,18 @@ def main(argv: list[str] | None = None) -> int:
         "delays each client's own handling of its answer); the headline is the last",
     )
     ap.add_argument(
+        "--overload-jitter",
+        type=float,
+        default=OVERLOAD_JITTER,
+        help="the overload clients' back-off after a rejection: 1 s times uniform [1 - j, 1 + j]",
+    )
+    ap.add_argument(
+        "--no-herd",
+        action="store_true",
+        help="skip the overload phase's extra run without jitter (the clients refused together "
+        "retry together: a synchronised herd), with the last --overload-processes value",
+    )
+    ap.add_argument(
         "--frame-encoding",
         default="png",
         choices=FRAME_ENCODINGS,
@@ -482,11 +516,35 @@ def main(argv: list[str] | None = None) -> int:
         rows += sweep(
             start, batching, levels, args.seconds, args.warmup, args.timeout, request, per_client
         )
+    procs = [int(v) for v in args.overload_processes.split(",")] if args.overload else []
     bursts = [
-        overload(start, args.overload, args.seconds, args.warmup, args.timeout, request, True, n)
-        for n in ([int(v) for v in args.overload_processes.split(",")] if args.overload else [])
+        overload(
+            start,
+            args.overload,
+            args.seconds,
+            args.warmup,
+            args.timeout,
+            request,
+            True,
+            n,
+            args.overload_jitter,
+        )
+        for n in procs
     ]
     burst = bursts[-1] if bursts else None
+    herd = None
+    if procs and not args.no_herd and args.overload_jitter != 0:
+        herd = overload(
+            start,
+            args.overload,
+            args.seconds,
+            args.warmup,
+            args.timeout,
+            request,
+            True,
+            procs[-1],
+            0.0,
+        )
 
     def at(batching, c):
         return next((r for r in rows if r["batching"] == batching and r["concurrency"] == c), None)
@@ -507,6 +565,8 @@ def main(argv: list[str] | None = None) -> int:
             "overload_clients": args.overload,
             "channels": args.channels,
             "overload_channels": "per-client",
+            "overload_backoff_s": 1.0,
+            "overload_backoff_jitter": args.overload_jitter,
             "frame_encoding": args.frame_encoding,
             "depth_noise": args.depth_noise,
             "request_bytes": len(request),
@@ -531,6 +591,8 @@ def main(argv: list[str] | None = None) -> int:
         "overload_by_generator_processes": {
             str(b["generator_processes"]): b["rejected_latency_ms"] for b in bursts
         },
+        "overload_herd": herd,
+        "overload_herd_rejected_ms_p99": herd["rejected_latency_ms"]["p99"] if herd else None,
         "levels": rows,
     }
     lines = [
@@ -558,11 +620,13 @@ def main(argv: list[str] | None = None) -> int:
         f"batching on/off {data['batching_on_over_off']:.2f}, mean batch "
         f"{data['mean_batch_size_c16']:.2f}\n\n" + "\n".join(lines) + "\n"
     )
-    for b in bursts:
+    for b in [*bursts, *([herd] if herd else [])]:
         rl = b["rejected_latency_ms"]
+        j = b["backoff_jitter"]
+        backoff = f"1 s x U[{1 - j:g}, {1 + j:g}]" if j else "exactly 1 s: a synchronised herd"
         md += (
-            f"\nOverload: {b['concurrency']} clients (1 s back-off after a rejection) as threads "
-            f"of {b['generator_processes']} load-generator process(es): "
+            f"\nOverload: {b['concurrency']} clients (back-off after a rejection {backoff}) as "
+            f"threads of {b['generator_processes']} load-generator process(es): "
             f"{b['status_codes']}, {b['rps']:.2f} rps served; RESOURCE_EXHAUSTED in "
             f"p50 {rl['p50']:.1f} ms, p99 {rl['p99']:.1f} ms, max {rl['max']:.1f} ms "
             f"({'; '.join(b['rejection_messages'])}).\n"

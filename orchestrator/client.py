@@ -68,7 +68,7 @@ def plan_from_pb(r: pb.PlanResponse) -> Plan:
         category_confidence=r.category_confidence,
         partial=convert.from_cloud(r.partial, "partial", min_points=0, max_points=10**8),
         completed=completed,
-        grasps=[convert.from_grasp(g, f"grasps[{i}]") for i, g in enumerate(r.grasps)],
+        grasps=convert.from_grasps(r.grasps, "grasps"),
         in_cone=list(r.in_cone),
         timings=dict(r.timings.seconds),
     )
@@ -144,14 +144,9 @@ class Client:
             success=r.success,
             attempts=attempts(r.attempts),
             timings=dict(r.timings.seconds),
-            fallback_grasps=[
-                convert.from_grasp(g, f"fallback_grasps[{i}]")
-                for i, g in enumerate(r.fallback_grasps)
-            ],
+            fallback_grasps=convert.from_grasps(r.fallback_grasps, "fallback_grasps"),
             fallback_attempts=attempts(r.fallback_attempts),
-            more_grasps=[
-                convert.from_grasp(g, f"more_grasps[{i}]") for i, g in enumerate(r.more_grasps)
-            ],
+            more_grasps=convert.from_grasps(r.more_grasps, "more_grasps"),
             more_attempts=attempts(r.more_attempts),
         )
 

@@ -42,7 +42,7 @@ from scgrasp.errors import (
     ScgraspError,
     Unavailable,
 )
-from scgrasp.geometry import backproject, pool_depth
+from scgrasp.geometry import backproject_pixels, pixel_heights, pool_depth
 from scgrasp.grippers import GRIPPERS
 from scgrasp.objects import CATEGORIES
 from scgrasp.ranking import in_cone, rank_grasps
@@ -97,6 +97,9 @@ def _settings(s: StageBatching) -> BatchSettings:
 CATEGORY_REFRESH_S = 10.0
 #: Time given to each completion service's ListCategories.
 CATEGORY_LIST_TIMEOUT_S = 1.0
+#: The scene cloud for the grasp service's collision checks: the points more than this far
+#: above the table (the table itself is the grasp service's own plane).
+SCENE_ABOVE_TABLE_M = 0.005
 
 
 class Pipeline:
@@ -250,11 +253,15 @@ class Pipeline:
 
     def _scene_cloud(self, f: RGBDFrame, mask: np.ndarray) -> types_pb2.PointCloud:
         """Everything above the table but the target, for the grasp service's collision checks."""
-        pts = backproject(f.depth, f.camera.intrinsics, f.camera.camera_to_world, ~mask)
-        pts = pts[pts @ self.table.normal > self.table.offset + 0.005]
+        k, c2w = f.camera.intrinsics, f.camera.camera_to_world
+        height = pixel_heights(f.depth, k, c2w, self.table.normal, self.table.offset)
+        v, u = np.nonzero(~mask & (height > SCENE_ABOVE_TABLE_M))  # NaN (no depth): False
         n = self.config.scene_points
-        if len(pts) > n:
-            pts = pts[np.random.default_rng(0).choice(len(pts), n, replace=False)]
+        if len(v) > n:
+            keep = np.random.default_rng(0).choice(len(v), n, replace=False)
+            v, u = v[keep], u[keep]
+        # only the points sent are back-projected (the whole frame cost ~35 ms of GIL)
+        pts = backproject_pixels(f.depth, k, c2w, v, u)
         return convert.to_cloud(PointCloud(pts.astype(np.float32)))
 
     def plan(
@@ -366,9 +373,7 @@ class Pipeline:
         generated = self.grasp_queue(_Work(gitem, deadline), deadline, is_cancelled)
         timings["grasp"] = time.monotonic() - t
         t = time.monotonic()
-        grasps = [
-            convert.from_grasp(g, f"grasp.grasps[{i}]") for i, g in enumerate(generated.grasps)
-        ]
+        grasps = convert.from_grasps(generated.grasps, "grasp.grasps")
         ranked = rank_grasps(grasps, k + more, cone)
         top, after = ranked[:k], ranked[k:]
         inside = in_cone(np.array([g.approach for g in top]).reshape(-1, 3), cone)

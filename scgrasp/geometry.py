@@ -40,7 +40,8 @@ def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
 def backproject(
     depth: np.ndarray, intrinsics, camera_to_world: np.ndarray, mask: np.ndarray | None = None
 ) -> np.ndarray:
-    """(N, 3) world points of the valid pixels of an (H, W) metric z-depth image.
+    """(N, 3) float64 world points of the valid pixels of an (H, W) metric z-depth image, in
+    row-major pixel order.
 
     Pixel centres are used: x = (u + 0.5 - cx) / fx * z (OpenCV camera frame); NaN or <= 0 depth
     is missing; ``mask`` (H, W) bool restricts the pixels.
@@ -49,10 +50,38 @@ def backproject(
     if mask is not None:
         valid &= mask
     v, u = np.nonzero(valid)
+    return backproject_pixels(depth, intrinsics, camera_to_world, v, u)
+
+
+def backproject_pixels(
+    depth: np.ndarray, intrinsics, camera_to_world: np.ndarray, v: np.ndarray, u: np.ndarray
+) -> np.ndarray:
+    """(N, 3) float64 world points of the pixels (``v``, ``u``) (rows, columns; valid depth)."""
     z = depth[v, u].astype(np.float64)
     k = intrinsics
     cam = np.stack([(u + 0.5 - k.cx) / k.fx * z, (v + 0.5 - k.cy) / k.fy * z, z], axis=1)
     return transform_points(camera_to_world, cam)
+
+
+def pixel_heights(
+    depth: np.ndarray, intrinsics, camera_to_world: np.ndarray, normal, offset: float
+) -> np.ndarray:
+    """(H, W) float64 signed distance of each pixel's world point to the plane ``normal . p ==
+    offset`` (positive on the normal's side), NaN where the depth is missing.
+
+    Without back-projecting the image: n . (R c + t) = z (R^T n) . ((u + 0.5 - cx) / fx,
+    (v + 0.5 - cy) / fy, 1) + n . t, and the dot product splits into a row term and a column
+    term. On a 640 x 480 frame ~10x cheaper than ``backproject`` of every pixel, which held the
+    orchestrator's GIL for ~35 ms per request (refusals under overload waited behind it).
+    """
+    n = np.asarray(normal, dtype=np.float64)
+    a = camera_to_world[:3, :3].T @ n
+    k = intrinsics
+    h, w = depth.shape
+    cols = a[0] * (np.arange(w) + 0.5 - k.cx) / k.fx
+    rows = a[1] * (np.arange(h) + 0.5 - k.cy) / k.fy + a[2]
+    d = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan).astype(np.float64)
+    return d * (rows[:, None] + cols[None, :]) + (n @ camera_to_world[:3, 3] - offset)
 
 
 def pool_depth(depth: np.ndarray, factor: int) -> np.ndarray:

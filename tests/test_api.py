@@ -129,6 +129,34 @@ def test_grasp_round_trip():
     assert back.width == pytest.approx(0.05) and back.gripper == "franka"
 
 
+def test_from_grasps_equals_one_by_one_and_names_the_first_bad_grasp():
+    """The vectorised decoding gives what from_grasp gives grasp by grasp, and the first bad
+    grasp's error, field and index named."""
+    rng = np.random.default_rng(4)
+    msgs = []
+    for i in range(20):
+        pose = look_at(rng.normal(size=3), rng.normal(size=3) + np.array([0.0, 0.0, 3.0]))
+        msgs.append(convert.to_grasp(Grasp(pose, 0.01 * i, float(rng.random()), "franka")))
+    msgs[3].pose.orientation.w *= 1.0005  # within the norm tolerance: renormalised
+    msgs[5].gripper, msgs[6].pose.frame = "", ""  # defaults
+    one = [convert.from_grasp(g, f"g[{i}]") for i, g in enumerate(msgs)]
+    many = convert.from_grasps(msgs, "g")
+    assert len(many) == len(one) and convert.from_grasps([], "g") == []
+    for a, b in zip(one, many, strict=True):
+        np.testing.assert_allclose(b.pose, a.pose, atol=1e-12)
+        assert (a.width, a.score, a.gripper, a.frame) == (b.width, b.score, b.gripper, b.frame)
+    msgs[9].width = -0.01
+    msgs[12].pose.orientation.x = float("nan")
+    with pytest.raises(InvalidArgument, match=r"g\[9\]\.width"):
+        convert.from_grasps(msgs, "g")
+    msgs[9].width = 0.02
+    with pytest.raises(InvalidArgument, match=r"g\[12\]\.pose\.orientation.*finite"):
+        convert.from_grasps(msgs, "g")
+    msgs[12].pose.orientation.x = 3.0
+    with pytest.raises(InvalidArgument, match=r"g\[12\]\.pose\.orientation.*norm"):
+        convert.from_grasps(msgs, "g")
+
+
 def test_frame_compressed_images_round_trip_and_bad_ones():
     """rgb as PNG (lossless) or JPEG, depth as a 16-bit PNG of millimetres: decoded to the same
     frame; a file that is not an image, the wrong size, the wrong mode, or both forms of one

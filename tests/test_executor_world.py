@@ -7,8 +7,9 @@ import open3d as o3d
 import pybullet
 import pytest
 
+from scgrasp.geometry import backproject
 from scgrasp.objects import generate
-from services.executor.camera import Camera, CameraIntrinsics, backproject, pixel_rays
+from services.executor.camera import Camera, CameraIntrinsics, pixel_rays
 from services.executor.scene import CLUTTER_BANDS, SceneBuilder, SceneSpec
 from services.executor.world import PhysicsParams, World
 

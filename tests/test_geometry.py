@@ -1,11 +1,39 @@
-"""Shared geometry helpers: depth pooling and the observed free space."""
+"""Shared geometry helpers: back-projection, heights over a plane, depth pooling and the
+observed free space."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from scgrasp.geometry import look_at, observed_free, pool_depth
+from scgrasp.geometry import (
+    backproject,
+    backproject_pixels,
+    look_at,
+    observed_free,
+    pixel_heights,
+    pool_depth,
+)
 from scgrasp.types import CameraIntrinsics
+
+
+def test_pixel_heights_match_the_backprojected_points():
+    """The per-pixel height over a tilted plane, computed without back-projecting the image,
+    equals the back-projected points' distance to it; missing depth is NaN."""
+    k = CameraIntrinsics()
+    cam = look_at([0.6, -0.4, 0.7], [0.0, 0.05, 0.0])
+    rng = np.random.default_rng(3)
+    depth = rng.uniform(0.4, 1.2, (k.height, k.width)).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.1] = np.nan
+    depth[:5] = 0.0
+    normal = np.array([0.1, -0.2, 1.0]) / np.linalg.norm([0.1, -0.2, 1.0])
+    h = pixel_heights(depth, k, cam, normal, 0.03)
+    valid = np.isfinite(depth) & (depth > 0)
+    assert np.array_equal(np.isfinite(h), valid)
+    pts = backproject(depth, k, cam)
+    np.testing.assert_allclose(h[valid], pts @ normal - 0.03, atol=1e-9)
+    v, u = np.nonzero(valid)
+    some = rng.choice(len(v), 50, replace=False)
+    np.testing.assert_array_equal(backproject_pixels(depth, k, cam, v[some], u[some]), pts[some])
 
 
 def test_pool_depth_keeps_the_nearest_valid_depth():

@@ -196,34 +196,6 @@ class Camera:
         return Frame(img[..., :3].copy(), depth, seg, k, self.cam_to_world.copy(), noise)
 
 
-def backproject(
-    depth: np.ndarray,
-    intrinsics: CameraIntrinsics,
-    cam_to_world: np.ndarray,
-    mask: np.ndarray | None = None,
-) -> np.ndarray:
-    """World points of the valid depth pixels.
-
-    Args:
-        depth: (H, W) metric z-depth in m (NaN or <= 0 = missing).
-        intrinsics: the camera intrinsics.
-        cam_to_world: (4, 4) OpenCV camera-to-world pose.
-        mask: optional (H, W) bool; only these pixels.
-
-    Returns:
-        (N, 3) float64 world points, row-major pixel order; pixel centres
-        x = (u + 0.5 - cx) / fx * z, y = (v + 0.5 - cy) / fy * z.
-    """
-    k = intrinsics
-    ok = np.isfinite(depth) & (depth > 0)
-    if mask is not None:
-        ok &= mask.astype(bool)
-    v, u = np.nonzero(ok)
-    z = depth[v, u].astype(np.float64)
-    pts = np.stack([(u + 0.5 - k.cx) / k.fx * z, (v + 0.5 - k.cy) / k.fy * z, z], axis=1)
-    return pts @ cam_to_world[:3, :3].T + cam_to_world[:3, 3]
-
-
 def pixel_rays(intrinsics: CameraIntrinsics, cam_to_world: np.ndarray) -> np.ndarray:
     """(H, W, 6) world rays (origin, direction with unit camera-z component) through pixel centres,
     as Open3D's ``RaycastingScene.cast_rays`` takes them; the hit distance ``t_hit`` is then the

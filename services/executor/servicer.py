@@ -190,9 +190,7 @@ class ExecutorServicer(executor_pb2_grpc.ExecutorServiceServicer):
             raise InvalidArgument("candidates", "empty: at least one grasp is needed")
         if len(request.candidates) > MAX_CANDIDATES:
             raise InvalidArgument("candidates", f"{len(request.candidates)} > {MAX_CANDIDATES}")
-        grasps = [
-            convert.from_grasp(g, f"candidates[{i}]") for i, g in enumerate(request.candidates)
-        ]
+        grasps = convert.from_grasps(request.candidates, "candidates")
         for i, g in enumerate(grasps):
             if g.frame != "world":
                 raise InvalidArgument(

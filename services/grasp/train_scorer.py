@@ -76,7 +76,7 @@ def observe(executor, category: str, seed: int, clutter: str = "normal") -> Obse
     """Reset the executor to a random scene with a ``category`` target and observe it."""
     import trimesh
 
-    from services.executor.camera import backproject
+    from scgrasp.geometry import backproject
     from services.executor.core import ResetSpec
 
     executor.reset(ResetSpec(seed=seed, layout="random", clutter=clutter, target_category=category))
