@@ -353,7 +353,7 @@ def from_grasp(g: pb.Grasp, field: str) -> Grasp:
 
 def from_grasps(msgs: Sequence[pb.Grasp], field: str) -> list[Grasp]:
     """``[from_grasp(g, f"{field}[{i}]") for i, g in enumerate(msgs)]``, the same checks and
-    errors (the first bad grasp's), vectorised: 64 grasps in ~0.3 ms instead of ~4.4 ms of
+    errors (the first bad grasp's), vectorised: 64 grasps in ~0.7 ms instead of ~4.4 ms of
     Python, which the orchestrator's threads spent holding the GIL its refusals wait for."""
     if not msgs:
         return []
