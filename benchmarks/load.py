@@ -228,6 +228,17 @@ def _stage_summary(before: dict, after: dict) -> dict:
     return out
 
 
+def _cpu_jiffies() -> tuple[int, int]:
+    """(steal, total) jiffies of all CPUs from /proc/stat ((0, 0) where there is none): the
+    time the hypervisor gave this VM's CPUs to others, which no process here is charged."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(x) for x in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
+
+
 def run_level(
     target: Target,
     request_bytes,
@@ -264,9 +275,10 @@ def run_level(
         p.start()
     time.sleep(warmup_s)
     before_m = _metrics(target.metrics_url)
-    cpu0, wall0 = target.cpu_seconds(), time.monotonic()
+    cpu0, wall0, jiffies0 = target.cpu_seconds(), time.monotonic(), _cpu_jiffies()
     results = [r for _ in procs for r in q.get()]
-    cpu1, wall1 = target.cpu_seconds(), time.monotonic()
+    cpu1, wall1, jiffies1 = target.cpu_seconds(), time.monotonic(), _cpu_jiffies()
+    steal, total = (b - a for a, b in zip(jiffies0, jiffies1, strict=True))
     for p in procs:
         p.join()
     after_m = _metrics(target.metrics_url)
@@ -288,6 +300,8 @@ def run_level(
         "status_codes": dict(Counter(r[2] for r in results)),
         "cpu_s_per_request": (cpu1 - cpu0) / n if n else float("nan"),
         "cpu_utilisation": (cpu1 - cpu0) / max(wall1 - wall0, 1e-9),
+        # of the machine's CPU time while the level ran, the part the hypervisor took (steal)
+        "host_steal_fraction": steal / total if total else None,
         "stages": _stage_summary(before_m, after_m),
         "results": results,
     }
@@ -419,6 +433,10 @@ def make_request(encoding: str = "float32", depth_noise: bool = False) -> bytes:
     return opb.PlanRequest(
         frame=frame, prompt=PROMPT, options=opb.PlanOptions(completion=opb.COMPLETION_ON)
     ).SerializeToString()
+
+
+def _fraction(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.0f}%"
 
 
 def _plot(rows: list[dict], cpu_limit: float, out) -> None:
@@ -593,11 +611,18 @@ def main(argv: list[str] | None = None) -> int:
         },
         "overload_herd": herd,
         "overload_herd_rejected_ms_p99": herd["rejected_latency_ms"]["p99"] if herd else None,
+        "host_steal_fraction": float(
+            np.mean(
+                [r["host_steal_fraction"] for r in rows if r["host_steal_fraction"] is not None]
+            )
+        )
+        if any(r["host_steal_fraction"] is not None for r in rows)
+        else None,
         "levels": rows,
     }
     lines = [
-        "| batching | c | rps | p50 ms | p99 ms | codes | cpu s/req | mean batch |",
-        "|---|---|---|---|---|---|---|---|",
+        "| batching | c | rps | p50 ms | p99 ms | codes | cpu s/req | mean batch | host steal |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         mb = (
@@ -609,7 +634,7 @@ def main(argv: list[str] | None = None) -> int:
             f"| {'on' if r['batching'] else 'off'} | {r['concurrency']} | "
             f"{r['rps']:.2f} | {r['latency_ms']['p50']:.0f} | "
             f"{r['latency_ms']['p99']:.0f} | {r['status_codes']} | "
-            f"{r['cpu_s_per_request']:.2f} | {mb:.2f} |"
+            f"{r['cpu_s_per_request']:.2f} | {mb:.2f} | {_fraction(r['host_steal_fraction'])} |"
         )
     md = (
         f"PlanGrasps ({PROMPT!r}, completion on) against the {args.stack} stack; "
@@ -618,7 +643,9 @@ def main(argv: list[str] | None = None) -> int:
         f"s/request -> limit {cpu_limit:.2f} rps on {cores} cores; c=16: "
         f"{data['throughput_c16_rps']:.2f} rps (efficiency {data['efficiency_c16']:.2f}), "
         f"batching on/off {data['batching_on_over_off']:.2f}, mean batch "
-        f"{data['mean_batch_size_c16']:.2f}\n\n" + "\n".join(lines) + "\n"
+        f"{data['mean_batch_size_c16']:.2f}; the hypervisor took "
+        f"{_fraction(data['host_steal_fraction'])} of the machine's CPU time (steal, mean of "
+        "the levels)\n\n" + "\n".join(lines) + "\n"
     )
     for b in [*bursts, *([herd] if herd else [])]:
         rl = b["rejected_latency_ms"]
