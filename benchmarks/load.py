@@ -535,34 +535,15 @@ def main(argv: list[str] | None = None) -> int:
             start, batching, levels, args.seconds, args.warmup, args.timeout, request, per_client
         )
     procs = [int(v) for v in args.overload_processes.split(",")] if args.overload else []
-    bursts = [
-        overload(
-            start,
-            args.overload,
-            args.seconds,
-            args.warmup,
-            args.timeout,
-            request,
-            True,
-            n,
-            args.overload_jitter,
-        )
-        for n in procs
-    ]
-    burst = bursts[-1] if bursts else None
-    herd = None
+    runs = [(n, args.overload_jitter) for n in procs]
     if procs and not args.no_herd and args.overload_jitter != 0:
-        herd = overload(
-            start,
-            args.overload,
-            args.seconds,
-            args.warmup,
-            args.timeout,
-            request,
-            True,
-            procs[-1],
-            0.0,
-        )
+        runs.append((procs[-1], 0.0))  # the herd: the same clients without jitter
+    done = [
+        overload(start, args.overload, args.seconds, args.warmup, args.timeout, request, True, n, j)
+        for n, j in runs
+    ]
+    bursts, herd = done[: len(procs)], (done[-1] if len(done) > len(procs) else None)
+    burst = bursts[-1] if bursts else None
 
     def at(batching, c):
         return next((r for r in rows if r["batching"] == batching and r["concurrency"] == c), None)
