@@ -65,6 +65,28 @@ def machine_info() -> dict[str, Any]:
     }
 
 
+def cpu_jiffies() -> tuple[int, int]:
+    """(steal, total) jiffies of all CPUs from /proc/stat ((0, 0) where there is none): steal is
+    the time the hypervisor gave this VM's CPUs to others, which no process here is charged."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(x) for x in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
+
+
+def steal_fraction(before: tuple[int, int], after: tuple[int, int]) -> float | None:
+    """The part of the machine's CPU time between two ``cpu_jiffies()`` that was stolen."""
+    total = after[1] - before[1]
+    return (after[0] - before[0]) / total if total > 0 else None
+
+
+def percent(x: float | None) -> str:
+    """A fraction as a percentage for the Markdown ("-" when unknown)."""
+    return "-" if x is None else f"{100 * x:.1f}%"
+
+
 def percentiles(values, ps=(50, 90, 95, 99)) -> dict[str, float]:
     """{"p50": ..., ...} of a list of numbers (empty -> NaN)."""
     a = np.asarray(list(values), dtype=float)

@@ -41,7 +41,15 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from benchmarks.common import RESULTS, md_table, percentiles, write_results
+from benchmarks.common import (
+    RESULTS,
+    cpu_jiffies,
+    md_table,
+    percent,
+    percentiles,
+    steal_fraction,
+    write_results,
+)
 from scgrasp.geometry import pool_depth
 from services.complete.data import CUT_VIEW_FRACTION
 
@@ -458,7 +466,7 @@ def main(argv: list[str] | None = None) -> int:
     latency_base: list[float] = []
     ex = Executor(ExecutorConfig(objects_dir=a.objects, split="test"))
     ex.warm_up()
-    t_start = time.perf_counter()
+    t_start, jiffies_start = time.perf_counter(), cpu_jiffies()
     templates = {}
     for cat in cats:
         t0 = time.perf_counter()
@@ -576,7 +584,7 @@ def main(argv: list[str] | None = None) -> int:
                     row["chamfer_mirror_mm"],
                     tuple(round(x, 2) for x in os.getloadavg()),
                 )
-    bench_s = time.perf_counter() - t_start
+    bench_s, jiffies_end = time.perf_counter() - t_start, cpu_jiffies()
 
     def table(key: str) -> dict:
         return {
@@ -693,6 +701,8 @@ def main(argv: list[str] | None = None) -> int:
         "batch_cost": batch,
         "batch16_over_batch1_per_object_cost": ratio,
         "loadavg_end": os.getloadavg(),
+        # the part of the machine's CPU time the hypervisor took while the scenes ran (steal)
+        "host_steal_fraction": steal_fraction(jiffies_start, jiffies_end),
         "bench_seconds": bench_s,
         "targets": TARGETS,
         "skipped_scenes": skipped,
@@ -752,7 +762,9 @@ def main(argv: list[str] | None = None) -> int:
         f"Latency per request (1 item, {a.hypotheses} hypotheses, in-process, torch "
         f"{a.threads} thread): p50 {lat['p50']:.0f} ms, p99 {lat['p99']:.0f} ms. "
         f"Per-object cost by batch size: {batch.get('seconds_per_object')} s "
-        f"(ratio 16/1: {ratio}). Load average at the end: {data['loadavg_end']}.",
+        f"(ratio 16/1: {ratio}). Load average at the end: {data['loadavg_end']}; the "
+        f"hypervisor took {percent(data['host_steal_fraction'])} of the machine's CPU time "
+        "while the scenes ran (steal).",
     ]
     if paired:
         lb = data["latency_baseline"]

@@ -47,7 +47,7 @@ import grpc
 import numpy as np
 from prometheus_client.parser import text_string_to_metric_families
 
-from benchmarks.common import percentiles, write_results
+from benchmarks.common import cpu_jiffies, percent, percentiles, steal_fraction, write_results
 from orchestrator.clients import make_channel
 from scgrasp.api.v1 import executor_pb2 as epb
 from scgrasp.api.v1 import executor_pb2_grpc, orchestrator_pb2_grpc
@@ -228,17 +228,6 @@ def _stage_summary(before: dict, after: dict) -> dict:
     return out
 
 
-def _cpu_jiffies() -> tuple[int, int]:
-    """(steal, total) jiffies of all CPUs from /proc/stat ((0, 0) where there is none): the
-    time the hypervisor gave this VM's CPUs to others, which no process here is charged."""
-    try:
-        with open("/proc/stat") as f:
-            fields = [int(x) for x in f.readline().split()[1:]]
-    except (OSError, ValueError):
-        return 0, 0
-    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
-
-
 def run_level(
     target: Target,
     request_bytes,
@@ -275,10 +264,10 @@ def run_level(
         p.start()
     time.sleep(warmup_s)
     before_m = _metrics(target.metrics_url)
-    cpu0, wall0, jiffies0 = target.cpu_seconds(), time.monotonic(), _cpu_jiffies()
+    cpu0, wall0, jiffies0 = target.cpu_seconds(), time.monotonic(), cpu_jiffies()
     results = [r for _ in procs for r in q.get()]
-    cpu1, wall1, jiffies1 = target.cpu_seconds(), time.monotonic(), _cpu_jiffies()
-    steal, total = (b - a for a, b in zip(jiffies0, jiffies1, strict=True))
+    cpu1, wall1, jiffies1 = target.cpu_seconds(), time.monotonic(), cpu_jiffies()
+
     for p in procs:
         p.join()
     after_m = _metrics(target.metrics_url)
@@ -301,7 +290,7 @@ def run_level(
         "cpu_s_per_request": (cpu1 - cpu0) / n if n else float("nan"),
         "cpu_utilisation": (cpu1 - cpu0) / max(wall1 - wall0, 1e-9),
         # of the machine's CPU time while the level ran, the part the hypervisor took (steal)
-        "host_steal_fraction": steal / total if total else None,
+        "host_steal_fraction": steal_fraction(jiffies0, jiffies1),
         "stages": _stage_summary(before_m, after_m),
         "results": results,
     }
@@ -433,10 +422,6 @@ def make_request(encoding: str = "float32", depth_noise: bool = False) -> bytes:
     return opb.PlanRequest(
         frame=frame, prompt=PROMPT, options=opb.PlanOptions(completion=opb.COMPLETION_ON)
     ).SerializeToString()
-
-
-def _fraction(x: float | None) -> str:
-    return "-" if x is None else f"{100 * x:.0f}%"
 
 
 def _plot(rows: list[dict], cpu_limit: float, out) -> None:
@@ -615,7 +600,7 @@ def main(argv: list[str] | None = None) -> int:
             f"| {'on' if r['batching'] else 'off'} | {r['concurrency']} | "
             f"{r['rps']:.2f} | {r['latency_ms']['p50']:.0f} | "
             f"{r['latency_ms']['p99']:.0f} | {r['status_codes']} | "
-            f"{r['cpu_s_per_request']:.2f} | {mb:.2f} | {_fraction(r['host_steal_fraction'])} |"
+            f"{r['cpu_s_per_request']:.2f} | {mb:.2f} | {percent(r['host_steal_fraction'])} |"
         )
     md = (
         f"PlanGrasps ({PROMPT!r}, completion on) against the {args.stack} stack; "
@@ -625,7 +610,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{data['throughput_c16_rps']:.2f} rps (efficiency {data['efficiency_c16']:.2f}), "
         f"batching on/off {data['batching_on_over_off']:.2f}, mean batch "
         f"{data['mean_batch_size_c16']:.2f}; the hypervisor took "
-        f"{_fraction(data['host_steal_fraction'])} of the machine's CPU time (steal, mean of "
+        f"{percent(data['host_steal_fraction'])} of the machine's CPU time (steal, mean of "
         "the levels)\n\n" + "\n".join(lines) + "\n"
     )
     for b in [*bursts, *([herd] if herd else [])]:
