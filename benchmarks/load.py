@@ -534,6 +534,7 @@ def main(argv: list[str] | None = None) -> int:
         return next((r for r in rows if r["batching"] == batching and r["concurrency"] == c), None)
 
     c1 = at(True, 1)
+    steals = [r["host_steal_fraction"] for r in rows if r["host_steal_fraction"] is not None]
     cores = args.cores
     cpu_limit = cores / c1["cpu_s_per_request"] if c1 and c1["ok"] else float("nan")
     c16_on, c16_off = at(True, 16), at(False, 16)
@@ -577,13 +578,7 @@ def main(argv: list[str] | None = None) -> int:
         },
         "overload_herd": herd,
         "overload_herd_rejected_ms_p99": herd["rejected_latency_ms"]["p99"] if herd else None,
-        "host_steal_fraction": float(
-            np.mean(
-                [r["host_steal_fraction"] for r in rows if r["host_steal_fraction"] is not None]
-            )
-        )
-        if any(r["host_steal_fraction"] is not None for r in rows)
-        else None,
+        "host_steal_fraction": float(np.mean(steals)) if steals else None,
         "levels": rows,
     }
     lines = [
