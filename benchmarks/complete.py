@@ -388,6 +388,11 @@ def main(argv: list[str] | None = None) -> int:
         help="InferenceConfig overrides, e.g. '{\"ddim_steps\": 10}': every request is also "
         "completed with them (same model, alternating order) for a paired latency ratio",
     )
+    ap.add_argument(
+        "--cuboid-categories",
+        default=",".join(d.cuboid_categories),
+        help="categories snapped to a fitted box where the observation agrees ('': none)",
+    )
     ap.add_argument("--template-shapes", type=int, default=50)
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     ap.add_argument("--no-batch", action="store_true", help="skip the batch-size measurement")
@@ -428,6 +433,7 @@ def main(argv: list[str] | None = None) -> int:
             rank_prune=not a.no_rank_prune,
             seen_empty_scale=a.seen_empty_scale,
             sdf_precision=a.sdf_precision,
+            cuboid_categories=tuple(c for c in a.cuboid_categories.split(",") if c),
         ),
     )
     have = set(registry.categories()) & set(cats)
@@ -563,6 +569,8 @@ def main(argv: list[str] | None = None) -> int:
                     row["chosen_surface_error_mm"] = 1e3 * next(
                         h.surface_error_m for h in res.hypotheses if h.chosen
                     )
+                    if "cuboid" in res.metadata:
+                        row["cuboid"] = res.metadata["cuboid"]
                 if (level, cat) not in examples:
                     rel = cam[:3, 3] - gt_pts.mean(0)
                     examples[(level, cat)] = {
@@ -635,6 +643,7 @@ def main(argv: list[str] | None = None) -> int:
             "refine_scene_free": a.refine_scene_free,
             "resolution": a.resolution,
             "thin_ratio": a.thin_ratio,
+            "cuboid_categories": a.cuboid_categories,
             "rank_grid": a.rank_grid,
             "band_cap_clamps": a.band_cap_clamps,
             "reuse_rank_grid": not a.no_reuse_rank_grid,

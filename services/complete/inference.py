@@ -63,6 +63,7 @@ import trimesh
 
 from scgrasp.geometry import observed_free
 from scgrasp.types import CameraIntrinsics, Plane
+from services.complete.cuboid import CuboidConfig, fit_cuboid
 from services.complete.data import canonical_from_observation, sample_surface
 from services.complete.model import CompletionModel, extract_surface
 
@@ -147,6 +148,11 @@ class InferenceConfig:
     icp_max_translation_m: float = 0.015  # largest displacement of an observed point
     icp_max_rotation_deg: float = 20.0
     icp_iterations: int = 30
+    # categories whose objects are boxes: the completion is replaced by the gravity-aligned box
+    # fitted to the observation and the completion where the observation agrees with it
+    # (``cuboid.py``; a gable-top carton or a leaning box keeps the model's mesh)
+    cuboid_categories: tuple[str, ...] = ("box",)
+    cuboid: CuboidConfig = field(default_factory=CuboidConfig)
     # precision of the decoder evaluations that rank and mesh (not the refinement's gradients):
     # "float32", "bfloat16", or "auto" = bfloat16 where the CPU multiplies it natively (AMX or
     # AVX512-BF16: the decoder's MLP 2.8x faster here; SDF within 0.02 mm mean near the surface)
@@ -872,6 +878,7 @@ class Completer:
         cam_w = np.asarray(it.obs.camera_to_world, dtype=float)[:3, 3]
         obs_w = np.asarray(it.obs.points, dtype=float)
         meta: dict = {}
+        final_grid, world_from_grid = carved_grid, w  # what the mesh was made of
         if cfg.icp:
             pts, nrm = sample_surface(mesh, cfg.surface_samples, it.rng)
             corr, meta = icp_correction(
@@ -882,14 +889,43 @@ class Completer:
                 moved_grid, moved = self._carve(it, grid, origin, spacing, corr @ w)
                 again = self._surface(moved_grid, origin, spacing, corr @ w)
                 if again is not None:
-                    mesh, carved = again, moved
+                    mesh, carved, final_grid = again, moved, moved_grid
                 else:
                     mesh.apply_transform(corr)
+                world_from_grid = corr @ w
             meta["icp_correction"] = corr.tolist()
         meta.update(carved)
         t3 = time.perf_counter()
-        pts, nrm = sample_surface(mesh, cfg.surface_samples, it.rng, smooth=cfg.smooth_normals)
-        timings.update(marching_cubes=t2 - t1, align=t3 - t2, surface=time.perf_counter() - t3)
+        smooth = cfg.smooth_normals
+        if self.category in cfg.cuboid_categories:
+            inside = transform(world_from_grid, origin + spacing * np.argwhere(final_grid < 0))
+            o = it.obs
+            is_free = None
+            if o.depth is not None and o.intrinsics is not None:
+
+                def is_free(p: np.ndarray) -> np.ndarray:
+                    return observed_free(
+                        p,
+                        o.depth,
+                        o.intrinsics,
+                        np.asarray(o.camera_to_world, dtype=float),
+                        cfg.carve_margin_m,
+                    )
+
+            fit = fit_cuboid(
+                obs_w, inside, cam_w, world_from_table(o.table), cfg.cuboid, it.rng, is_free
+            )
+            meta["cuboid"] = fit.summary()
+            if fit.accepted:
+                mesh, smooth = fit.cuboid.mesh(), False  # a box's faces carry its normals
+        t4 = time.perf_counter()
+        pts, nrm = sample_surface(mesh, cfg.surface_samples, it.rng, smooth=smooth)
+        timings.update(
+            marching_cubes=t2 - t1,
+            align=t3 - t2,
+            cuboid=t4 - t3,
+            surface=time.perf_counter() - t4,
+        )
         return CompletionResult(
             vertices=np.asarray(mesh.vertices, dtype=np.float32),
             faces=np.asarray(mesh.faces, dtype=np.int32),
