@@ -151,3 +151,62 @@ def test_a_face_seen_at_grazing_incidence_does_not_collapse_the_box():
     assert fit.accepted, fit.reason
     assert not {"+v", "-v"} <= set(fit.seen_faces)
     assert np.allclose(np.sort(2 * fit.cuboid.half), [0.05, 0.06, 0.09], atol=0.004)
+
+
+@pytest.fixture(scope="module")
+def box_completers():
+    """(with the prior, without it) over the committed box checkpoint."""
+    import dataclasses
+
+    from services.complete.inference import Completer
+    from services.complete.registry import ModelRegistry
+
+    comp = ModelRegistry().get("box")
+    plain = dataclasses.replace(comp.config, cuboid_categories=())
+    return comp, Completer(comp.model, comp.metadata, plain)
+
+
+@pytest.mark.parametrize("seed", [1_000_001, 1_000_002, 1_000_003])
+def test_box_checkpoint_with_the_prior_beats_the_model_alone(box_completers, seed):
+    """Held-out views of the data pipeline (resting or upright boxes): the prior is taken and
+    the box is closer to the truth than the model's own mesh (measured: 1.74 -> 1.11,
+    1.74 -> 1.27, 1.97 -> 1.63 mm)."""
+    from services.complete import data
+    from services.complete.inference import Observation
+
+    pts, cam, gt = data.held_out_view("box", 0, seed)
+    truth = data.sample_surface(gt, 16384, np.random.default_rng(0))[0]
+    cd = {}
+    for name, completer in zip(("prior", "model"), box_completers, strict=True):
+        r = completer.complete([Observation(pts, cam, seed=0)])[0]
+        pred = data.sample_surface(
+            trimesh.Trimesh(r.vertices, r.faces), 16384, np.random.default_rng(1)
+        )[0]
+        cd[name] = _chamfer_mm(pred, truth)
+        if name == "prior":
+            assert r.metadata["cuboid"]["accepted"], r.metadata["cuboid"]
+            assert len(r.faces) == 12
+            # the surface samples carry the faces' normals: axis-aligned with the box
+            axes = trimesh.Trimesh(r.vertices, r.faces).face_normals
+            assert np.abs(r.surface_normals @ axes.T).max(axis=1).min() > 0.9999
+        else:
+            assert "cuboid" not in r.metadata
+    assert cd["prior"] < cd["model"], cd
+
+
+def test_tilted_box_keeps_the_model_mesh(box_completers):
+    """The held-out view of seed 1,000,000 is a box in a random rotation: not accepted."""
+    from services.complete import data
+    from services.complete.inference import Observation
+
+    pts, cam, _ = data.held_out_view("box", 0, 1_000_000)
+    r = box_completers[0].complete([Observation(pts, cam, seed=0)])[0]
+    assert not r.metadata["cuboid"]["accepted"]
+    assert r.metadata["cuboid"]["reason"]
+    assert len(r.faces) > 12
+
+
+def _chamfer_mm(a: np.ndarray, b: np.ndarray) -> float:
+    from scipy.spatial import cKDTree
+
+    return float(500.0 * (cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean()))

@@ -34,7 +34,10 @@ the camera pose, the table plane) ``Completer.complete`` does, per item:
    the completed surface (correspondences within ``icp_max_distance_m``); the correction is kept
    only if it is small (``icp_max_translation_m``, ``icp_max_rotation_deg``) and improves the
    fit; the mesh moves by its inverse.
-6. **Output**: mesh (world), ``surface_points`` area-weighted samples with outward normals
+6. **Cuboid prior** (``cuboid_categories``, default box): the mesh is replaced by the
+   gravity-aligned box fitted to the observed faces and the completion's inside points
+   (``cuboid.fit_cuboid``) when the observed points agree with it; ``metadata["cuboid"]``.
+7. **Output**: mesh (world), ``surface_points`` area-weighted samples with outward normals
    (world), every hypothesis' scores, ``object_to_world`` (= world <- canonical), timings.
 
 If the checkpoint's diffusion stage is untrained (``"diffusion" not in stages_done``), the
