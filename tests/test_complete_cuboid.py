@@ -210,3 +210,12 @@ def _chamfer_mm(a: np.ndarray, b: np.ndarray) -> float:
     from scipy.spatial import cKDTree
 
     return float(500.0 * (cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean()))
+
+
+def test_service_config_names_the_cuboid_categories():
+    from services.complete.server import parse_config
+
+    assert parse_config([]).cuboid_categories == ["box"]
+    assert parse_config(["--cuboid-categories", ""]).cuboid_categories == []
+    got = parse_config(["--cuboid-categories", "box, cereal_box"]).cuboid_categories
+    assert got == ["box", "cereal_box"]

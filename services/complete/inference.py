@@ -66,7 +66,7 @@ import trimesh
 
 from scgrasp.geometry import observed_free
 from scgrasp.types import CameraIntrinsics, Plane
-from services.complete.cuboid import CuboidConfig, fit_cuboid
+from services.complete.cuboid import CuboidConfig, CuboidFit, fit_cuboid
 from services.complete.data import canonical_from_observation, sample_surface
 from services.complete.model import CompletionModel, extract_surface
 
@@ -867,6 +867,29 @@ class Completer:
             mesh.invert()
         return mesh
 
+    def _fit_cuboid(self, it: _Item, inside: np.ndarray) -> CuboidFit:
+        """The cuboid prior (``cuboid.fit_cuboid``) for an item, given the world inside points
+        of its completion; with the scene depth, unseen sides stop at seen-empty space."""
+        obs, cfg = it.obs, self.config
+        camera_to_world = np.asarray(obs.camera_to_world, dtype=float)
+        is_free = None
+        if obs.depth is not None and obs.intrinsics is not None:
+
+            def is_free(p: np.ndarray) -> np.ndarray:
+                return observed_free(
+                    p, obs.depth, obs.intrinsics, camera_to_world, cfg.carve_margin_m
+                )
+
+        return fit_cuboid(
+            np.asarray(obs.points, dtype=float),
+            inside,
+            camera_to_world[:3, 3],
+            world_from_table(obs.table),
+            cfg.cuboid,
+            it.rng,
+            is_free,
+        )
+
     def _mesh(self, it: _Item, grid: np.ndarray, origin: np.ndarray, spacing: float, timings: dict):
         """Carving, marching cubes, world frame, ICP alignment (then carving again where the
         correction moved the shape), surface samples -> result (or an error)."""
@@ -902,22 +925,7 @@ class Completer:
         smooth = cfg.smooth_normals
         if self.category in cfg.cuboid_categories:
             inside = transform(world_from_grid, origin + spacing * np.argwhere(final_grid < 0))
-            o = it.obs
-            is_free = None
-            if o.depth is not None and o.intrinsics is not None:
-
-                def is_free(p: np.ndarray) -> np.ndarray:
-                    return observed_free(
-                        p,
-                        o.depth,
-                        o.intrinsics,
-                        np.asarray(o.camera_to_world, dtype=float),
-                        cfg.carve_margin_m,
-                    )
-
-            fit = fit_cuboid(
-                obs_w, inside, cam_w, world_from_table(o.table), cfg.cuboid, it.rng, is_free
-            )
+            fit = self._fit_cuboid(it, inside)
             meta["cuboid"] = fit.summary()
             if fit.accepted:
                 mesh, smooth = fit.cuboid.mesh(), False  # a box's faces carry its normals

@@ -59,6 +59,11 @@ class CompleteConfig(BaseModel):
         description="decoder precision for ranking and meshing (auto: bfloat16 where the CPU "
         "has AMX or AVX512-BF16)",
     )
+    cuboid_categories: list[str] = Field(
+        list(InferenceConfig.cuboid_categories),
+        description="categories whose completion is snapped to the box fitted to the observed "
+        "faces where the observation agrees (services/complete/cuboid.py; []: none)",
+    )
     torch_threads: int | None = Field(None, ge=1, description="torch intra-op threads")
     preload: bool = Field(False, description="load the models before reporting SERVING")
 
@@ -80,6 +85,7 @@ def start(config: CompleteConfig, *, block_until_ready: bool = False) -> Service
             refine_steps=config.refine_steps,
             thin_ratio=config.thin_ratio,
             sdf_precision=config.sdf_precision,
+            cuboid_categories=tuple(config.cuboid_categories),
         ),
     )
     found = registry.categories()
@@ -124,6 +130,10 @@ def parse_config(argv: list[str] | None = None) -> CompleteConfig:
     parser.add_argument(
         "--sdf-precision", choices=["auto", "float32", "bfloat16"], help="decoder precision"
     )
+    parser.add_argument(
+        "--cuboid-categories",
+        help="comma-separated categories snapped to a fitted box (default box; '': none)",
+    )
     parser.add_argument("--threads", type=int, help="torch intra-op threads")
     parser.add_argument("--preload", action="store_true", help="load models before SERVING")
     args = parser.parse_args(argv)
@@ -146,6 +156,9 @@ def parse_config(argv: list[str] | None = None) -> CompleteConfig:
     ):
         if value is not None:
             data[key] = value
+    if args.cuboid_categories is not None:
+        names = args.cuboid_categories.split(",")
+        data["cuboid_categories"] = [c.strip() for c in names if c.strip()]
     if args.preload:
         data["preload"] = True
     return CompleteConfig.model_validate(data)
