@@ -167,6 +167,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(RESULTS))
     ap.add_argument("--checkpoints", help="the embedded complete service's checkpoint folder")
     ap.add_argument(
+        "--cuboid-categories",
+        help="the embedded complete service's cuboid prior categories (default: the service's, "
+        "box; '': none)",
+    )
+    ap.add_argument(
         "--completion-only",
         action="store_true",
         help="only the trials with completion (an A/B of checkpoints: the others do not use them)",
@@ -195,8 +200,14 @@ def main(argv: list[str] | None = None) -> int:
     if not address:
         from orchestrator.stack import start_stack
 
+        complete = None
+        if args.cuboid_categories is not None:
+            names = args.cuboid_categories.split(",")
+            complete = {"cuboid_categories": [c.strip() for c in names if c.strip()]}
         stack = start_stack(
-            args.objects, checkpoints=Path(args.checkpoints) if args.checkpoints else None
+            args.objects,
+            checkpoints=Path(args.checkpoints) if args.checkpoints else None,
+            complete=complete,
         )
         address, executor = stack.address, stack.handles["executor"].address
     ex = executor_pb2_grpc.ExecutorServiceStub(make_channel(executor))
@@ -243,6 +254,9 @@ def main(argv: list[str] | None = None) -> int:
         "unbuildable_scenes": f"redrawn up to {REDRAWS} times (seed + {REDRAW_STRIDE} j)",
         "stack": "embedded" if stack else address,
         "checkpoints": args.checkpoints or "committed",
+        "cuboid_categories": args.cuboid_categories
+        if args.cuboid_categories is not None
+        else "service default (box)",
         "completion_only": args.completion_only,
         "categories": categories,
         "more": "off (--no-fallback)"

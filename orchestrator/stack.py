@@ -54,9 +54,11 @@ def start_stack(
     batching_enabled: bool = True,
     metrics: bool = False,
     batching: dict | None = None,
+    complete: dict | None = None,
 ) -> Stack:
     """Start executor (optional), segment, grasp, complete (every category with a checkpoint, in
-    one process) and the orchestrator, each on 127.0.0.1 with a free port, all SERVING."""
+    one process) and the orchestrator, each on 127.0.0.1 with a free port, all SERVING.
+    ``complete``: more ``CompleteConfig`` fields (e.g. ``{"cuboid_categories": []}``)."""
     from services.complete.server import CompleteConfig
     from services.complete.server import start as start_complete
     from services.grasp.server import GraspConfig
@@ -79,7 +81,7 @@ def start_stack(
             GraspConfig(server=server.model_copy(update={"max_message_bytes": 256 << 20})),
             block_until_ready=True,
         )
-        cc = {"server": server}
+        cc = {"server": server, **(complete or {})}
         if checkpoints is not None:
             cc["checkpoints"] = checkpoints
         handles["complete"] = start_complete(CompleteConfig(**cc), block_until_ready=True)
