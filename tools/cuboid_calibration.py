@@ -43,10 +43,15 @@ def _cuboid_of(summary: dict) -> Cuboid:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--per-level", type=int, default=25)
+    ap.add_argument(
+        "--cuboid", default="{}", help="CuboidConfig overrides, e.g. '{\"max_p90_m\": 0.004}'"
+    )
     a = ap.parse_args(argv)
     logging.disable(logging.INFO)
     torch.set_num_threads(1)
     comp = ModelRegistry().get("box")
+    cuboid = dataclasses.replace(comp.config.cuboid, **json.loads(a.cuboid))
+    comp = Completer(comp.model, comp.metadata, dataclasses.replace(comp.config, cuboid=cuboid))
     plain = Completer(
         comp.model, comp.metadata, dataclasses.replace(comp.config, cuboid_categories=())
     )

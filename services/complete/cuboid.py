@@ -173,7 +173,8 @@ def _free_limit(
     cfg: CuboidConfig,
 ) -> float:
     """How far a hidden side may go from ``start`` (the observed extreme) towards ``end`` (the
-    completion's) before its cross-section is mostly space the camera saw empty."""
+    completion's) before more than ``free_max_fraction`` of its cross-section is space the
+    camera saw empty (one probe step before the first such cross-section)."""
     others = [a for a in range(3) if a != axis]
     k, inset = cfg.free_section_points, cfg.free_inset_m
     g = np.stack(
