@@ -232,12 +232,9 @@ def fit_cuboid(
     q_in = ((np.asarray(inside, dtype=float) - t) @ r) @ axes_t
     n_box = nrm_t @ axes_t
     mean, spread = q_in.mean(axis=0), np.sqrt(3.0) * q_in.std(axis=0)
-    bounds = np.stack(  # (2, 3): [lo, hi] per axis
-        [
-            np.minimum(np.percentile(q_obs, cfg.percentile, axis=0), mean - spread),
-            np.maximum(np.percentile(q_obs, 100.0 - cfg.percentile, axis=0), mean + spread),
-        ]
-    )
+    obs_lo, obs_hi = np.percentile(q_obs, [cfg.percentile, 100.0 - cfg.percentile], axis=0)
+    # (2, 3): [lo, hi] per axis; lo and hi below are views of its rows
+    bounds = np.stack([np.minimum(obs_lo, mean - spread), np.maximum(obs_hi, mean + spread)])
     seen_faces = []
     cos_align = np.cos(np.radians(cfg.align_deg))
     cam_q = ((np.asarray(camera, dtype=float) - t) @ r) @ axes_t
@@ -257,8 +254,6 @@ def fit_cuboid(
     if lo[2] < cfg.table_snap_m:
         lo[2] = 0.0
     if is_free is not None:
-        obs_lo = np.percentile(q_obs, cfg.percentile, axis=0)
-        obs_hi = np.percentile(q_obs, 100.0 - cfg.percentile, axis=0)
         for axis in range(2):  # the horizontal sides nobody saw: not into seen-empty space
             for side, sign in ((0, -1.0), (1, 1.0)):
                 if ("-+"[side]) + "uvz"[axis] in seen_faces:
