@@ -25,7 +25,7 @@ import trimesh
 from benchmarks.complete import chamfer_fscore, observed_points, surface_samples
 from scgrasp.errors import ScgraspError
 from scgrasp.geometry import pool_depth
-from services.complete.cuboid import Cuboid
+from services.complete.cuboid import Cuboid, upright_axes
 from services.complete.inference import Completer, Observation
 from services.complete.registry import ModelRegistry
 from services.executor.core import Executor, ExecutorConfig, ResetSpec
@@ -34,9 +34,8 @@ LEVELS = ("easy", "normal", "hard")
 
 
 def _cuboid_of(summary: dict) -> Cuboid:
-    yaw = np.radians(summary["yaw_deg"])
-    c, s = np.cos(yaw), np.sin(yaw)
-    axes = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    """The box a ``CuboidFit.summary()`` describes (level table: world = table frame)."""
+    axes = upright_axes(np.radians(summary["yaw_deg"]))
     return Cuboid(np.array(summary["center"]), axes, np.array(summary["extents_mm"]) / 2e3)
 
 

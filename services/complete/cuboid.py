@@ -137,6 +137,12 @@ class CuboidFit:
         return out
 
 
+def upright_axes(yaw: float) -> np.ndarray:
+    """(3, 3) columns: a box's axes turned ``yaw`` radians about the up axis (the last column)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
 def camera_oriented_normals(points: np.ndarray, camera: np.ndarray, neighbours: int) -> np.ndarray:
     """(N, 3) unit normals of a single-view cloud (Open3D PCA normals, flipped to the camera)."""
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=float)))
@@ -166,8 +172,7 @@ def _free_limit(
     start: float,
     end: float,
     bounds: np.ndarray,
-    axes_t: np.ndarray,
-    r: np.ndarray,
+    axes: np.ndarray,
     t: np.ndarray,
     is_free,
     cfg: CuboidConfig,
@@ -188,7 +193,7 @@ def _free_limit(
     for x in steps:
         q = np.empty((len(g), 3))
         q[:, axis], q[:, others[0]], q[:, others[1]] = x, g[:, 0], g[:, 1]
-        if is_free(q @ (r @ axes_t).T + t).mean() > cfg.free_max_fraction:
+        if is_free(q @ axes.T + t).mean() > cfg.free_max_fraction:
             return float(x - sign * cfg.free_step_m)
     return float(end)
 
@@ -226,10 +231,10 @@ def fit_cuboid(
     obs_t = (observed - t) @ r
     nrm_t = camera_oriented_normals(observed, camera, cfg.normal_neighbours) @ r
     yaw, source = _yaw(obs_t, nrm_t, cfg)
-    c, s = np.cos(yaw), np.sin(yaw)
-    axes_t = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # columns u, v, up
+    axes_t = upright_axes(yaw)  # columns u, v, up in the table frame
+    axes = r @ axes_t  # the same in the world: box coordinates are (p - t) @ axes
     q_obs = obs_t @ axes_t
-    q_in = ((np.asarray(inside, dtype=float) - t) @ r) @ axes_t
+    q_in = (np.asarray(inside, dtype=float) - t) @ axes
     n_box = nrm_t @ axes_t
     mean, spread = q_in.mean(axis=0), np.sqrt(3.0) * q_in.std(axis=0)
     obs_lo, obs_hi = np.percentile(q_obs, [cfg.percentile, 100.0 - cfg.percentile], axis=0)
@@ -237,7 +242,7 @@ def fit_cuboid(
     bounds = np.stack([np.minimum(obs_lo, mean - spread), np.maximum(obs_hi, mean + spread)])
     seen_faces = []
     cos_align = np.cos(np.radians(cfg.align_deg))
-    cam_q = ((np.asarray(camera, dtype=float) - t) @ r) @ axes_t
+    cam_q = (np.asarray(camera, dtype=float) - t) @ axes
     min_face = max(cfg.min_face_points, cfg.min_face_fraction * len(q_obs))
     for axis in range(3):
         for side, sign in ((0, -1.0), (1, 1.0)):
@@ -263,11 +268,10 @@ def fit_cuboid(
                 if sign * (end - start) <= cfg.free_step_m:
                     continue
                 bounds[side, axis] = _free_limit(
-                    axis, sign, start, end, bounds, axes_t, r, t, is_free, cfg
+                    axis, sign, start, end, bounds, axes, t, is_free, cfg
                 )
-    centre_t = axes_t @ (0.5 * (lo + hi))
     cuboid = Cuboid(
-        center=r @ centre_t + t, axes=r @ axes_t, half=np.maximum(0.5 * (hi - lo), 1e-4)
+        center=axes @ (0.5 * (lo + hi)) + t, axes=axes, half=np.maximum(0.5 * (hi - lo), 1e-4)
     )
     dist = np.abs(cuboid.sdf(observed))
     median, p90 = float(np.median(dist)), float(np.percentile(dist, 90))

@@ -867,9 +867,10 @@ class Completer:
             mesh.invert()
         return mesh
 
-    def _fit_cuboid(self, it: _Item, inside: np.ndarray) -> CuboidFit:
-        """The cuboid prior (``cuboid.fit_cuboid``) for an item, given the world inside points
-        of its completion; with the scene depth, unseen sides stop at seen-empty space."""
+    def _fit_cuboid(self, it: _Item, points: np.ndarray, inside: np.ndarray) -> CuboidFit:
+        """The cuboid prior (``cuboid.fit_cuboid``) for an item, given its (N, 3) observed and
+        (M, 3) completion's inside points, world; with the scene depth, unseen sides stop at
+        seen-empty space."""
         obs, cfg = it.obs, self.config
         camera_to_world = np.asarray(obs.camera_to_world, dtype=float)
         is_free = None
@@ -881,7 +882,7 @@ class Completer:
                 )
 
         return fit_cuboid(
-            np.asarray(obs.points, dtype=float),
+            points,
             inside,
             camera_to_world[:3, 3],
             world_from_table(obs.table),
@@ -925,7 +926,7 @@ class Completer:
         smooth = cfg.smooth_normals
         if self.category in cfg.cuboid_categories:
             inside = transform(world_from_grid, origin + spacing * np.argwhere(final_grid < 0))
-            fit = self._fit_cuboid(it, inside)
+            fit = self._fit_cuboid(it, obs_w, inside)
             meta["cuboid"] = fit.summary()
             if fit.accepted:
                 mesh, smooth = fit.cuboid.mesh(), False  # a box's faces carry its normals
