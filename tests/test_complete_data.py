@@ -14,6 +14,7 @@ from services.complete.model import (
     CompletionModel,
     LatentDiffusion,
     ModelConfig,
+    TriplaneVAE,
     load_checkpoint,
     save_checkpoint,
     sdf_grid,
@@ -208,6 +209,23 @@ def test_checkpoint_round_trip(tmp_path):
     assert grid.shape == (9, 9, 9) and spacing == pytest.approx(0.2 / 8)
     planes, _, score = loaded.complete(pts, hypotheses=3, steps=3)
     assert planes.shape[:2] == (1, 3) and torch.all(score[:, :-1] <= score[:, 1:])
+
+
+def test_vae_bottleneck_is_the_same_size_at_finer_planes():
+    """At 64 x 64 planes the VAE halves once more, to the same 4 x 12 cells as at 32 x 32, so its
+    linear layers (most of the checkpoint) do not grow; a plane size that is not vae_grid times a
+    power of 2 is refused."""
+    coarse = TriplaneVAE(ModelConfig(plane_res=32))
+    fine = TriplaneVAE(ModelConfig(plane_res=64))
+    assert fine.to_stats.weight.shape == coarse.to_stats.weight.shape
+    assert len(fine.enc) == len(coarse.enc) + 1 and len(fine.dec) == len(coarse.dec) + 1
+    planes, g = torch.randn(2, 3, 32, 64, 64), torch.randn(2, 64)
+    with torch.no_grad():
+        mu, _ = fine.encode(planes, g)
+        p2, g2 = fine.decode(mu)
+    assert mu.shape == (2, 256) and p2.shape == planes.shape and g2.shape == g.shape
+    with pytest.raises(ValueError, match="plane_res 48"):
+        TriplaneVAE(ModelConfig(plane_res=48))
 
 
 def test_v_prediction_gives_back_x0():

@@ -63,6 +63,10 @@ class ModelConfig:
     # stage 2: VAE
     latent_dim: int = 256
     vae_channels: int = 32
+    # rows of the VAE's bottleneck image: the rolled (R, 3R) planes are halved by strided
+    # convolutions until R becomes this (32 -> 4: three halvings; 64 -> 4: four), so the latent's
+    # linear layers, most of the checkpoint, stay the same size at any plane_res
+    vae_grid: int = 4
     kl_weight: float = 1e-5
     # stage 3: diffusion
     latent_tokens: int = 16
@@ -342,15 +346,19 @@ class GridParts:
 class TriplaneVAE(nn.Module):
     """(triplane (B, 3, C, R, R), global (B, G)) <-> latent (B, latent_dim).
 
-    The three planes are rolled side by side into one (C, R, 3R) image, downsampled 8x by
-    strided convolutions, flattened with the global code into (mu, logvar).
+    The three planes are rolled side by side into one (C, R, 3R) image, halved by strided
+    convolutions down to (vae_grid, 3 vae_grid) cells, flattened with the global code into
+    (mu, logvar).
     """
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         c, v, r = cfg.plane_channels, cfg.vae_channels, cfg.plane_res
         self.c, self.r, self.v, self.g = c, r, v, cfg.global_dim
-        self.hw = (r // 8, 3 * r // 8)
+        halvings = (r // cfg.vae_grid).bit_length() - 1
+        if halvings < 1 or r % cfg.vae_grid or cfg.vae_grid << halvings != r:
+            raise ValueError(f"plane_res {r} is not vae_grid {cfg.vae_grid} times a power of 2")
+        self.hw = (cfg.vae_grid, 3 * cfg.vae_grid)
         flat = v * self.hw[0] * self.hw[1]
 
         def down(i: int, o: int) -> nn.Sequential:
@@ -363,10 +371,12 @@ class TriplaneVAE(nn.Module):
                 nn.ConvTranspose2d(i, o, 4, stride=2, padding=1), nn.GroupNorm(8, o), nn.SiLU()
             )
 
-        self.enc = nn.Sequential(down(c, v), down(v, v), down(v, v))
+        self.enc = nn.Sequential(down(c, v), *(down(v, v) for _ in range(halvings - 1)))
         self.to_stats = nn.Linear(flat + cfg.global_dim, 2 * cfg.latent_dim)
         self.from_z = nn.Linear(cfg.latent_dim, flat + cfg.global_dim)
-        self.dec = nn.Sequential(up(v, v), up(v, v), up(v, v), nn.Conv2d(v, c, 3, padding=1))
+        self.dec = nn.Sequential(
+            *(up(v, v) for _ in range(halvings)), nn.Conv2d(v, c, 3, padding=1)
+        )
 
     def encode(self, planes: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """-> (mu, logvar), each (B, latent_dim)."""
