@@ -356,7 +356,7 @@ class TriplaneVAE(nn.Module):
         c, v, r = cfg.plane_channels, cfg.vae_channels, cfg.plane_res
         self.c, self.r, self.v, self.g = c, r, v, cfg.global_dim
         halvings = (r // cfg.vae_grid).bit_length() - 1
-        if halvings < 1 or r % cfg.vae_grid or cfg.vae_grid << halvings != r:
+        if halvings < 1 or cfg.vae_grid << halvings != r:
             raise ValueError(f"plane_res {r} is not vae_grid {cfg.vae_grid} times a power of 2")
         self.hw = (cfg.vae_grid, 3 * cfg.vae_grid)
         flat = v * self.hw[0] * self.hw[1]
