@@ -266,6 +266,30 @@ def test_reset_diffusion_keeps_the_sdf_and_vae_stages(dataset, tmp_path):
     assert not torch.equal(a["diffusion.out.weight"], b["diffusion.out.weight"])
 
 
+def test_reset_vae_keeps_the_sdf_stage_and_builds_the_new_vae(dataset, tmp_path):
+    """--reset-vae: new VAE (here with decoder blocks) and diffusion on the checkpoint's SDF
+    stage; the encoder is untouched, a non-VAE field is refused."""
+    out, _ = dataset
+
+    def config(**kw) -> TrainConfig:
+        return _tiny_train_config(out, tmp_path, max_steps=4, **kw)
+
+    Trainer(config(stage="all", model=_tiny_model_cfg())).run()
+    before, _ = load_checkpoint(tmp_path / "box.pt")
+    with pytest.raises(ValueError, match="plane_res"):
+        Trainer(config(stage="vae", reset_vae=True, model={"plane_res": 8}))
+    Trainer(config(stage="all", reset_vae=True, model={"vae_blocks": 1})).run()
+    after, meta = load_checkpoint(tmp_path / "box.pt")
+    assert after.cfg.vae_blocks == 1 and meta["vae_reset"] == {"vae_blocks": 1}
+    assert meta["stages_done"] == ["sdf", "vae", "diffusion"] and meta["steps"]["vae"] == 4
+    b, a = before.state_dict(), after.state_dict()
+    for k in b:
+        if k.startswith("encoder."):
+            torch.testing.assert_close(a[k], b[k], msg=k)
+    assert set(a) - set(b) and all(k.startswith("vae.dec.") for k in set(a) - set(b))
+    assert not torch.equal(a["diffusion.out.weight"], b["diffusion.out.weight"])
+
+
 def test_split_views_holds_out_the_last_shapes():
     """The trainer's (and tools/complete_gap.py's) split: the last 10 % of the shapes, rounded
     up, are val; under 3 shapes, val is the training set."""

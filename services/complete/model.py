@@ -67,6 +67,10 @@ class ModelConfig:
     # convolutions until R becomes this (32 -> 4: three halvings; 64 -> 4: four), so the latent's
     # linear layers, most of the checkpoint, stay the same size at any plane_res
     vae_grid: int = 4
+    # residual 3x3 convolution blocks after each of the VAE decoder's up-samplings (0: none, as
+    # in checkpoints before session 24): depth for the decoder, which otherwise turns the latent
+    # into planes with one transposed convolution per halving
+    vae_blocks: int = 0
     kl_weight: float = 1e-5
     # stage 3: diffusion
     latent_tokens: int = 16
@@ -343,6 +347,22 @@ class GridParts:
 # --------------------------------------------------------------------------- stage 2
 
 
+class ResBlock2D(nn.Module):
+    """x + conv(SiLU(GN(conv(x)))), 3x3, channels kept."""
+
+    def __init__(self, c: int):
+        super().__init__()
+        self.body = nn.Sequential(
+            nn.Conv2d(c, c, 3, padding=1),
+            nn.GroupNorm(8, c),
+            nn.SiLU(),
+            nn.Conv2d(c, c, 3, padding=1),
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.body(x)
+
+
 class TriplaneVAE(nn.Module):
     """(triplane (B, 3, C, R, R), global (B, G)) <-> latent (B, latent_dim).
 
@@ -374,9 +394,12 @@ class TriplaneVAE(nn.Module):
         self.enc = nn.Sequential(down(c, v), *(down(v, v) for _ in range(halvings - 1)))
         self.to_stats = nn.Linear(flat + cfg.global_dim, 2 * cfg.latent_dim)
         self.from_z = nn.Linear(cfg.latent_dim, flat + cfg.global_dim)
-        self.dec = nn.Sequential(
-            *(up(v, v) for _ in range(halvings)), nn.Conv2d(v, c, 3, padding=1)
-        )
+        ups = [
+            m
+            for _ in range(halvings)
+            for m in (up(v, v), *(ResBlock2D(v) for _ in range(cfg.vae_blocks)))
+        ]
+        self.dec = nn.Sequential(*ups, nn.Conv2d(v, c, 3, padding=1))
 
     def encode(self, planes: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """-> (mu, logvar), each (B, latent_dim)."""

@@ -38,6 +38,7 @@ from services.complete.model import (
     CompletionModel,
     LatentDiffusion,
     ModelConfig,
+    TriplaneVAE,
     chamfer_mm,
     extract_surface,
     kl_divergence,
@@ -64,6 +65,9 @@ DIFFUSION_FIELDS = {
     "ddim_steps",
     "diff_prediction",
 }
+# ModelConfig fields only the VAE stage (and so the diffusion stage on its latents) reads (what
+# --reset-vae may change, besides the diffusion fields)
+VAE_FIELDS = {"latent_dim", "vae_channels", "vae_grid", "vae_blocks", "kl_weight"}
 CSV_FIELDS = ("stage", "step", "elapsed_s", "kind", "loss", "sdf_l1_mm", "kl", "lr")
 
 
@@ -100,6 +104,9 @@ class TrainConfig:
     # a new diffusion stage (fresh weights, ``model``'s diffusion overrides, e.g. diff_prediction)
     # on an existing checkpoint's SDF and VAE stages
     reset_diffusion: bool = False
+    # new VAE and diffusion stages (fresh weights, ``model``'s VAE and diffusion overrides) on an
+    # existing checkpoint's SDF stage: its encoder, and its decoder as the VAE stage left it
+    reset_vae: bool = False
     chamfer_views: int = 8
     model: dict = field(default_factory=dict)  # ModelConfig overrides
 
@@ -343,11 +350,17 @@ class Trainer:
             self.model, meta = load_checkpoint(self.out)
             self.meta = meta
             log.info("resuming from %s (stages done: %s)", self.out, meta.get("stages_done"))
-            if cfg.reset_diffusion:
-                self._reset_diffusion()
+            if cfg.reset_vae:
+                self._reset(("vae", "diffusion"))
+            elif cfg.reset_diffusion:
+                self._reset(("diffusion",))
         else:
-            if cfg.reset_diffusion:
-                raise ValueError(f"--reset-diffusion needs a checkpoint at {self.out} (no --fresh)")
+            for flag, on in (
+                ("--reset-vae", cfg.reset_vae),
+                ("--reset-diffusion", cfg.reset_diffusion),
+            ):
+                if on:
+                    raise ValueError(f"{flag} needs a checkpoint at {self.out} (no --fresh)")
             mcfg = ModelConfig(
                 category=cfg.category,
                 cube_half=float(cube["half"]),
@@ -358,7 +371,7 @@ class Trainer:
             self.meta = {"stages_done": [], "steps": {}, "seconds": {}}
         self.state = (
             torch.load(self.state_path, weights_only=True)
-            if self.state_path.exists() and not (cfg.fresh or cfg.reset_diffusion)
+            if self.state_path.exists() and not (cfg.fresh or cfg.reset_diffusion or cfg.reset_vae)
             else {}
         )
         if cfg.fresh or not self.csv_path.exists():
@@ -367,22 +380,27 @@ class Trainer:
                 csv.writer(f).writerow(CSV_FIELDS)
         torch.manual_seed(cfg.seed)
 
-    def _reset_diffusion(self) -> None:
-        """Replace the diffusion stage by fresh weights built from the checkpoint's config with
-        ``TrainConfig.model``'s overrides (only the stage-3 fields may change); its optimizer
-        state, progress, steps and seconds go with it."""
+    def _reset(self, stages: tuple[str, ...]) -> None:
+        """Replace ``stages`` ("diffusion", or "vae" and "diffusion") by fresh weights built from
+        the checkpoint's config with ``TrainConfig.model``'s overrides (only those stages' fields
+        may change); their optimizer state, progress, steps and seconds go with them."""
         cfg, m = self.cfg, self.model
-        bad = sorted(set(cfg.model) - DIFFUSION_FIELDS)
+        allowed = DIFFUSION_FIELDS | (VAE_FIELDS if "vae" in stages else set())
+        bad = sorted(set(cfg.model) - allowed)
         if bad:
-            raise ValueError(f"--reset-diffusion may only change diffusion fields, not {bad}")
+            flag = "--reset-vae" if "vae" in stages else "--reset-diffusion"
+            raise ValueError(f"{flag} may only change {'/'.join(stages)} fields, not {bad}")
         m.cfg = ModelConfig.from_dict({**m.cfg.to_dict(), **cfg.model})
+        if "vae" in stages:
+            m.vae = TriplaneVAE(m.cfg)
         m.diffusion = LatentDiffusion(m.cfg)
-        for k in ("steps", "seconds", "val_sdf_l1_mm", "chamfer_mm"):
-            self.meta.get(k, {}).pop("diffusion", None)
-        self.meta["stages_done"] = [s for s in self.meta.get("stages_done", []) if s != "diffusion"]
-        self.meta["diffusion_reset"] = dict(cfg.model)
+        for s in stages:
+            for k in ("steps", "seconds", "val_sdf_l1_mm", "chamfer_mm"):
+                self.meta.get(k, {}).pop(s, None)
+            self.meta[f"{s}_reset"] = dict(cfg.model)
+        self.meta["stages_done"] = [s for s in self.meta.get("stages_done", []) if s not in stages]
         self.state = {}
-        log.info("diffusion stage reset (%s)", json.dumps(cfg.model))
+        log.info("%s reset (%s)", " and ".join(stages), json.dumps(cfg.model))
 
     def _row(self, **kw) -> None:
         with self.csv_path.open("a", newline="") as f:
@@ -667,6 +685,11 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="new diffusion weights on the checkpoint's SDF/VAE (--model: diffusion fields)",
     )
+    ap.add_argument(
+        "--reset-vae",
+        action="store_true",
+        help="new VAE and diffusion weights on the checkpoint's SDF stage (--model: their fields)",
+    )
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", stream=sys.stdout)
     tune_malloc()
@@ -688,6 +711,7 @@ def main(argv: list[str] | None = None) -> int:
         seed=a.seed,
         fresh=a.fresh,
         reset_diffusion=a.reset_diffusion,
+        reset_vae=a.reset_vae,
     )
     summary = Trainer(cfg).run()
     log.info("summary: %s", json.dumps(summary))
