@@ -290,6 +290,40 @@ def test_reset_vae_keeps_the_sdf_stage_and_builds_the_new_vae(dataset, tmp_path)
     assert not torch.equal(a["diffusion.out.weight"], b["diffusion.out.weight"])
 
 
+def test_vae_cache_holds_the_frozen_encoders_planes(dataset, tmp_path):
+    """--vae-cache 2: two encodings per training view, each the encoder's planes of one input
+    subset (float16); the VAE stage trains on them, and its preparation counts in its time."""
+    from services.complete.train import Stage
+
+    out, _ = dataset
+    cfg = _tiny_train_config(out, tmp_path, max_steps=4, stage="sdf", model=_tiny_model_cfg())
+    trainer = Trainer(cfg)
+    trainer.run()
+    cfg.vae_cache, cfg.input_noise = 2, 0.0
+    stage = Stage("vae", trainer.model, cfg)
+    stage.prepare(trainer.train_views)
+    planes, g = stage.planes
+    n = len(trainer.train_views)
+    assert planes.dtype == torch.float16 and planes.shape[:2] == (n, 2) and g.shape[:2] == (n, 2)
+    # each cached encoding is its own view's: nearer its encoding from all the view's points
+    # than the next view's
+    pts = torch.from_numpy(trainer.train_views.arrays["surface_points"][:2])
+    full, _ = trainer.model.encode(pts)
+    assert not torch.equal(planes[0, 0], planes[0, 1])  # two different input subsets
+    for j in range(2):
+        own = (planes[0, j].float() - full[0]).abs().mean()
+        assert own < (planes[0, j].float() - full[1]).abs().mean()
+    # the loss on cached planes: finite, with a gradient for the VAE
+    loss, extra = stage.loss(
+        {"query": torch.zeros(2, 8, 3), "sdf": torch.zeros(2, 8)}, np.array([0, n - 1])
+    )
+    loss.backward()
+    assert np.isfinite(extra["sdf_l1_mm"]) and trainer.model.vae.to_stats.weight.grad is not None
+    cfg = _tiny_train_config(out, tmp_path, max_steps=4, stage="vae", vae_cache=1)
+    summary = Trainer(cfg).run()
+    assert summary["vae"]["steps"] == 4 and summary["vae"]["seconds"] > 0
+
+
 def test_split_views_holds_out_the_last_shapes():
     """The trainer's (and tools/complete_gap.py's) split: the last 10 % of the shapes, rounded
     up, are val; under 3 shapes, val is the training set."""

@@ -108,6 +108,11 @@ class TrainConfig:
     # existing checkpoint's SDF stage: its encoder, and its decoder as the VAE stage left it
     reset_vae: bool = False
     chamfer_views: int = 8
+    # VAE stage: encode every training view's complete cloud this many times up front (each a
+    # fresh input_points subset with input_noise jitter, kept in float16) and draw the frozen
+    # encoder's planes from that cache, instead of running the encoder on every batch
+    # (about a third of a VAE step at 32 x 32 planes). 0: no cache
+    vae_cache: int = 0
     model: dict = field(default_factory=dict)  # ModelConfig overrides
 
 
@@ -167,6 +172,9 @@ class Stage:
     def __init__(self, name: str, model: CompletionModel, cfg: TrainConfig):
         self.name, self.m, self.cfg = name, model, cfg
         self.latents: tuple[torch.Tensor, torch.Tensor] | None = None
+        # VAE stage with ``TrainConfig.vae_cache``: (planes (V, K, 3, C, R, R) float16, global
+        # codes (V, K, G)) of the frozen encoder, K encodings per training view
+        self.planes: tuple[torch.Tensor, torch.Tensor] | None = None
 
     def param_groups(self) -> list[dict]:
         m, lr = self.m, self.cfg.lr
@@ -192,8 +200,13 @@ class Stage:
             l1 = sdf_l1(m.sdf(planes, g, b["query"]), b["sdf"], clamp)
             return l1, {"sdf_l1_mm": 1000 * l1.item()}
         if self.name == "vae":
-            with torch.no_grad():
-                planes, g = m.encode(self.input_of(b))
+            if self.planes is not None and idx is not None:
+                k = torch.randint(self.planes[0].shape[1], (len(idx),))
+                i = torch.from_numpy(idx)
+                planes, g = self.planes[0][i, k].float(), self.planes[1][i, k]
+            else:
+                with torch.no_grad():
+                    planes, g = m.encode(self.input_of(b))
             mu, logvar = m.vae.encode(planes, g)
             z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()
             p2, g2 = m.vae.decode(z)
@@ -210,8 +223,11 @@ class Stage:
 
     @torch.no_grad()
     def prepare(self, views: ViewSet) -> None:
-        """Diffusion: encode every training view's complete cloud to its latent (mu, logvar)
+        """VAE with ``vae_cache``: the frozen encoder's planes of every training view.
+        Diffusion: encode every training view's complete cloud to its latent (mu, logvar)
         and set the latent standardisation buffers."""
+        if self.name == "vae" and self.cfg.vae_cache > 0:
+            self._cache_planes(views)
         if self.name != "diffusion":
             return
         m = self.m
@@ -232,6 +248,29 @@ class Stage:
             len(mu),
             float(mu.abs().mean()),
             float(std),
+        )
+
+    def _cache_planes(self, views: ViewSet) -> None:
+        c, m = self.cfg, self.m
+        b = Batcher(views, c, c.seed + 777)
+        n, k = len(views), c.vae_cache
+        planes = g = None
+        t0 = time.perf_counter()
+        for j in range(k):
+            for i in range(0, n, 32):
+                idx = np.arange(i, min(i + 32, n))
+                p, gg = m.encode(b.batch(idx)["complete"])
+                if planes is None:
+                    planes = torch.empty((n, k, *p.shape[1:]), dtype=torch.float16)
+                    g = torch.empty((n, k, gg.shape[1]))
+                planes[idx, j], g[idx, j] = p.half(), gg
+        self.planes = (planes, g)
+        log.info(
+            "vae: %d x %d encoder planes cached (%.2f GB) in %.0f s",
+            n,
+            k,
+            planes.numel() * 2 / 1e9,
+            time.perf_counter() - t0,
         )
 
     @torch.no_grad()
@@ -485,7 +524,10 @@ class Trainer:
             )
         base_lrs = [g["lr"] for g in stage.param_groups()]
         m.train()
+        t_prep = time.perf_counter()
         stage.prepare(self.train_views)
+        if prog["step"] == 0:  # a new stage's preparation (the VAE's cache) eats its budget
+            prog["elapsed_s"] = time.perf_counter() - t_prep
         tb = Batcher(self.train_views, c, c.seed + 1000 * STAGES.index(name) + prog["step"])
         vb = Batcher(self.val_views, c, 12345)
         val_batch = vb.batch(np.arange(min(len(self.val_views), 32)))
@@ -677,6 +719,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--diffusion-target", default="mean", choices=["mean", "sample"])
     ap.add_argument("--eval-every", type=float, default=60.0, help="seconds")
     ap.add_argument("--chamfer-views", type=int, default=8)
+    ap.add_argument(
+        "--vae-cache",
+        type=int,
+        default=0,
+        help="VAE stage: encodings per training view cached up front (0: encode every batch)",
+    )
     ap.add_argument("--model", default="{}", help="JSON ModelConfig overrides (new runs)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint/state")
@@ -707,6 +755,7 @@ def main(argv: list[str] | None = None) -> int:
         diffusion_target=a.diffusion_target,
         eval_every_s=a.eval_every,
         chamfer_views=a.chamfer_views,
+        vae_cache=a.vae_cache,
         model=json.loads(a.model),
         seed=a.seed,
         fresh=a.fresh,
