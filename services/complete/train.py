@@ -110,8 +110,8 @@ class TrainConfig:
     chamfer_views: int = 8
     # VAE stage: encode every training view's complete cloud this many times up front (each a
     # fresh input_points subset with input_noise jitter, kept in float16) and draw the frozen
-    # encoder's planes from that cache, instead of running the encoder on every batch
-    # (about a third of a VAE step at 32 x 32 planes). 0: no cache
+    # encoder's planes from that cache, instead of running the encoder on every batch (hammer
+    # at 32 x 32 planes: a step 0.40 -> 0.36 s at 2 threads, for 136 s of cache). 0: no cache
     vae_cache: int = 0
     model: dict = field(default_factory=dict)  # ModelConfig overrides
 
