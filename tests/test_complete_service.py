@@ -50,13 +50,11 @@ CHAMFER_BOUND_MM: dict[str, float] = {
     # box.pt of session 3 (VAE +25 min, diffusion +10 min), 10 refinement steps: 4.47 mm at
     # seed 0 (seeds 1-2: 4.30, 4.48 mm; the session-2 checkpoint 5.91); the partial cloud: 8.90 mm
     "box": 6.5,
-    # hammer.pt of session 24 (session 20's SDF stage, a new VAE at KL weight 1e-6 and
-    # diffusion stage): 62.9 mm at seed 0 (seeds 1-2: 53.6, 53.9; session 20's checkpoint 45.0,
-    # 45.5, 28.4 with the same samples, and session 3's 34.8, 32.4, 30.7) on a hammer standing
-    # on end, 20 cm tall, a view the partial cloud covers badly (25.3 mm): this one view got
-    # worse while all three levels of the bench's 30 executor scenes got better (easy 2.44 ->
-    # 1.92, normal 4.94 -> 4.07, hard 13.66 -> 13.37 mm, benchmarks/results/hammer_s24/)
-    "hammer": 70.0,
+    # hammer.pt of session 3 (VAE +30 min, diffusion +12 +15 min): 34.8 mm at seed 0 (seeds
+    # 1-2: 32.4, 30.7; the session-2 checkpoint 25.6, 30.4, 28.7) on a view the partial cloud
+    # covers badly (25.3 mm): this one view got worse while 18 executor scenes got better
+    # (easy 2.88 -> 2.53, normal 10.2 -> 9.3, hard 9.1 -> 8.7 mm) and the validation views too
+    "hammer": 45.0,
 }
 UNMEASURED_FACTOR = 1.5
 POINTS = 16384
