@@ -132,6 +132,12 @@ class Batcher:
         cols = self.rng.integers(0, arr.shape[1], size=(len(idx), k))
         return np.take_along_axis(arr[idx], cols[..., None] if arr.ndim == 3 else cols, 1)
 
+    def complete(self, idx: np.ndarray) -> torch.Tensor:
+        """(B, input_points, 3) of the views' complete clouds, jittered by ``input_noise``."""
+        comp = self._pick(self.v["surface_points"], idx, self.cfg.input_points)
+        comp = comp + self.rng.normal(size=comp.shape) * self.cfg.input_noise
+        return torch.from_numpy(comp.astype(np.float32))
+
     def batch(self, idx: np.ndarray | None = None) -> dict[str, torch.Tensor]:
         """Dict of complete (B, N, 3), partial (B, N, 3), query (B, M, 3), sdf (B, M)."""
         c = self.cfg
@@ -140,12 +146,11 @@ class Batcher:
         cols = self.rng.integers(0, self.v["sdf_points"].shape[1], size=(len(idx), c.queries))
         q = np.take_along_axis(self.v["sdf_points"][idx], cols[..., None], 1)
         s = np.take_along_axis(self.v["sdf_values"][idx], cols, 1)
-        comp = self._pick(self.v["surface_points"], idx, c.input_points)
-        comp = comp + self.rng.normal(size=comp.shape) * c.input_noise
+        comp = self.complete(idx)
         part = self._pick(self.v["partial_points"], idx, c.input_points)
         t = torch.from_numpy
         return {
-            "complete": t(comp.astype(np.float32)),
+            "complete": comp,
             "partial": t(part.astype(np.float32)),
             "query": t(q),
             "sdf": t(s),
@@ -259,7 +264,7 @@ class Stage:
         for j in range(k):
             for i in range(0, n, 32):
                 idx = np.arange(i, min(i + 32, n))
-                p, gg = m.encode(b.batch(idx)["complete"])
+                p, gg = m.encode(b.complete(idx))
                 if planes is None:
                     planes = torch.empty((n, k, *p.shape[1:]), dtype=torch.float16)
                     g = torch.empty((n, k, gg.shape[1]))
