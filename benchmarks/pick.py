@@ -29,6 +29,8 @@ from orchestrator.clients import make_channel
 from scgrasp.api.v1 import executor_pb2 as epb
 from scgrasp.api.v1 import executor_pb2_grpc, orchestrator_pb2_grpc
 from scgrasp.api.v1 import orchestrator_pb2 as opb
+from scgrasp.convert import from_cloud, from_pose, is_empty
+from scgrasp.grippers import GRIPPERS
 from scgrasp.objects import CATEGORIES
 
 CLUTTER = {"normal": epb.CLUTTER_NORMAL, "hard": epb.CLUTTER_HARD}
@@ -125,6 +127,16 @@ def run_trial(
     tried_fallback = [a for a in r.fallback_attempts if a.outcome != epb.OUTCOME_SKIPPED]
     chain = tried + tried_more + tried_fallback
     final = chain[-1] if chain else None
+    # the grasp the final attempt executed: each attempt list indexes its own grasp list
+    executed = None
+    for attempts, grasps in (
+        (tried_fallback, r.fallback_grasps),
+        (tried_more, r.more_grasps),
+        (tried, r.plan.grasps),
+    ):
+        if attempts and 0 <= attempts[-1].index < len(grasps):
+            executed = grasps[attempts[-1].index]
+            break
     held = final.held_object_id if final else ""
     # objects the prompt describes as well as the target (same colour and label): holding one
     # of them is what was asked
@@ -151,7 +163,39 @@ def run_trial(
         "wall_s": time.perf_counter() - t0,
         "plan_s": r.plan.timings.seconds.get("total", float("nan")),
         "segmented_category": r.plan.category,
+        **grasp_geometry(executed, target, r.plan.partial),
     }
+
+
+def grasp_geometry(grasp, target, partial) -> dict:
+    """Where the executed grasp sat on the prompted object, from the scene's truth at Reset:
+    the TCP's distance from the object's centre of mass (a grasp far from it lets a long
+    object turn out of the fingers in the hold), the approach's angle from straight down, and
+    how many of the observed points lie between the pads (none: the grasp closes on a part
+    only the completion put there)."""
+    if grasp is None:
+        return {}
+    pose = from_pose(grasp.pose, "grasp.pose")
+    com = from_pose(target.pose, "target.pose")[:3, 3]
+    approach = pose[:3, 2]  # +Z of the TCP frame
+    row = {
+        "grasp_com_mm": float(np.linalg.norm(pose[:3, 3] - com) * 1000.0),
+        "grasp_tilt_deg": float(np.degrees(np.arccos(np.clip(-approach[2], -1.0, 1.0)))),
+        "grasp_width_mm": float(grasp.width * 1000.0),
+    }
+    if not is_empty(partial.points):
+        seen = from_cloud(partial, "plan.partial", min_points=0).points
+        local = (seen - pose[:3, 3]) @ pose[:3, :3]  # the grasp frame
+        g = GRIPPERS[grasp.gripper or "franka"]
+        _, fy, fz = g.finger_size
+        between = (
+            (np.abs(local[:, 0]) <= grasp.width / 2.0)
+            & (np.abs(local[:, 1]) <= fy / 2.0)
+            & (local[:, 2] <= g.finger_tip_depth)
+            & (local[:, 2] >= g.finger_tip_depth - fz)
+        )
+        row["grasp_observed_points"] = int(between.sum())
+    return row
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -377,6 +421,13 @@ def summarise(rows: list[dict], settings: dict) -> tuple[dict, str]:
             "trials": sum(1 for r in rows if r.get("fallback_grasps")),
             "successes": sum(1 for r in rows if r.get("fallback_attempts") and r["success"]),
         },
+        # where the executed grasps sat on the object, by outcome (median, mm; rows that
+        # executed a grasp and record it)
+        "grasp_com_mm_by_outcome": {
+            o: float(np.median([r["grasp_com_mm"] for r in rs]))
+            for o in sorted({r["outcome"] for r in rows})
+            if (rs := [r for r in rows if r["outcome"] == o and "grasp_com_mm" in r])
+        },
         "trials": rows,
     }
     fb, mu = data["fallback_used"], data["more_used"]
@@ -401,6 +452,9 @@ lift. Paper (real robot): 80.0% with completion, 56.7% without.
 By setting: {by_setting}
 
 Outcomes: {data["outcomes"]}
+
+The executed grasp's distance from the object's centre of mass, median by outcome (mm):
+{ {o: round(v, 1) for o, v in data["grasp_com_mm_by_outcome"].items()} }
 
 Next-ranked grasps (none of the top K planned; {settings.get("more", "not recorded")}):
 tried in {mu["on"]["trials"]} trials with completion ({mu["on"]["successes"]} succeeded with
