@@ -11,6 +11,9 @@ another object the prompt describes as well: the same colour and label, e.g. two
 A scene the executor cannot build at the trial's clutter level, or one whose prompted object is
 hidden (under 5 % visible), is redrawn (seed + 500, + 1000).
 Each scene is built twice from its seed, once per mode, so both modes see the same scene.
+Each trial also records where its executed grasp sat on the prompted object, from the scene's
+truth at Reset (``grasp_geometry``): the TCP's distance from the centre of mass, the approach's
+tilt from straight down, the width, and the observed points between the pads.
 """
 
 from __future__ import annotations
