@@ -47,8 +47,9 @@ CHAMFER_BOUND_MM: dict[str, float] = {
     # can.pt of 14:36 (VAE +15 min, diffusion 8 min on posterior means), 10 refinement steps:
     # 4.77 mm at seed 0 (seeds 1-2: 4.85, 4.68 mm); the partial cloud: 11.1 mm
     "can": 7.0,
-    # box.pt of session 3 (VAE +25 min, diffusion +10 min), 10 refinement steps: 4.47 mm at
-    # seed 0 (seeds 1-2: 4.30, 4.48 mm; the session-2 checkpoint 5.91); the partial cloud: 8.90 mm
+    # box.pt of session 25 (session 17's SDF stage, a new VAE at KL weight 1e-6 and a new
+    # diffusion stage): 4.91 mm at seed 0 (seeds 1-2: 4.68, 5.55 mm; session 17's checkpoint
+    # 3.99, 3.69, 3.46; session 3's 4.47); the partial cloud: 8.90 mm
     "box": 6.5,
     # hammer.pt of session 3 (VAE +30 min, diffusion +12 +15 min): 34.8 mm at seed 0 (seeds
     # 1-2: 32.4, 30.7; the session-2 checkpoint 25.6, 30.4, 28.7) on a view the partial cloud
