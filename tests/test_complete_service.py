@@ -532,3 +532,22 @@ def test_pruned_ranking_chooses_as_the_full_ranking():
                 else:
                     assert ha.score == pytest.approx(hb.score, rel=1e-9)
     assert skipped > 0
+
+
+def test_a_result_does_not_depend_on_its_batch():
+    """An item completed alone and in a batch beside a larger object of the category gets the
+    same mesh: the refinement's step size is each shape's own (it was the batch's mean feature
+    scale), and each finer grid level evaluates each shape's own band."""
+    from services.complete.inference import Observation
+    from services.complete.registry import ModelRegistry
+
+    comp = ModelRegistry(DEFAULT_CHECKPOINTS).get("apple")
+    assert comp.config.refine_steps > 0
+    pts, cam = fixed_view("apple")[:2]
+    other, other_cam, _ = data.held_out_view("apple", 3, VIEW_SEED + 1)
+    obs = Observation(pts, cam, seed=0)
+    alone = comp.complete([obs])[0]
+    together = comp.complete([Observation(other, other_cam, seed=1), obs])[1]
+    assert len(alone.faces) > 0
+    np.testing.assert_allclose(together.vertices, alone.vertices, atol=1e-4)  # float rounding
+    np.testing.assert_array_equal(together.faces, alone.faces)

@@ -451,9 +451,9 @@ def multilevel_sdf_grids(
 
     Level 0 is evaluated everywhere; each next level (twice as fine, grid points aligned) only
     where the trilinear upsampling of the previous level is within ``band`` (of that level's
-    spacing) of the surface, the rest keeps the upsampled values. All shapes' queries of a level
-    go through the decoder together (padded). Like ``model.sdf_grid``, which this generalises to
-    several levels and shapes.
+    spacing) of the surface, the rest keeps the upsampled values. Level 0 of all shapes goes
+    through the decoder together; each finer level shape by shape (bands differ in size).
+    Like ``model.sdf_grid``, which this generalises to several levels and shapes.
 
     Args:
         planes, g: (K, 3, C, R, R) triplanes and (K, G) codes.
@@ -473,8 +473,10 @@ def multilevel_sdf_grids(
     c = model.cube_center
     k = planes.shape[0]
 
-    def run(n: int, idx: torch.Tensor) -> torch.Tensor:  # (K, M, 3) grid indices -> (K, M)
-        return batched_grid_sdf(model, planes, g, n, idx, chunk, dtype)
+    def run(n: int, idx: torch.Tensor, i: int | None = None) -> torch.Tensor:
+        """(K, M, 3) grid indices -> (K, M) of all shapes, or (1, M, 3) -> (1, M) of shape i."""
+        p, c = (planes, g) if i is None else (planes[i : i + 1], g[i : i + 1])
+        return batched_grid_sdf(model, p, c, n, idx, chunk, dtype)
 
     n0 = levels[0]
     if first is not None:
@@ -489,17 +491,13 @@ def multilevel_sdf_grids(
         fine = F.interpolate(grids[:, None], size=(n,) * 3, mode="trilinear", align_corners=True)
         fine = fine[:, 0]
         near = fine.abs() < min(bands[min(li, len(bands) - 1)] * prev_spacing, cap)
-        per = near.flatten(1).sum(1)
-        m = int(per.max())
-        counts.append(int(per.sum()))
-        if m:
-            idx = torch.zeros(k, m, 3, dtype=torch.long)
-            for i in range(k):
-                nz = near[i].nonzero()
-                idx[i, : len(nz)] = nz
-            vals = run(n, idx)
-            for i in range(k):
-                fine[i][near[i]] = vals[i, : int(per[i])]
+        counts.append(int(near.sum()))
+        # each shape on its own band: padded to the batch's widest band, a batch of shapes
+        # that differ in size paid for the largest one every time
+        for i in range(k):
+            nz = near[i].nonzero()
+            if len(nz):
+                fine[i][near[i]] = run(n, nz[None], i)[0]
         grids = fine
     spacing = 2 * h / (levels[-1] - 1)
     return grids.numpy(), c.numpy() - h, spacing, counts
@@ -787,24 +785,30 @@ class Completer:
         diffusion sample put them, only as far as the observation asks."""
         cfg, m = self.config, self.model
         planes0, g0 = planes0.detach(), g0.detach()
-        scale = float(planes0.abs().mean().clamp_min(1e-6))
-        planes = planes0.clone().requires_grad_(True)
-        g = g0.clone().requires_grad_(True)
-        opt = torch.optim.Adam([planes, g], lr=cfg.refine_lr * scale)
+        # each shape's own feature scale: planes = planes0 + scale * delta, Adam on delta at
+        # refine_lr moves a shape's features by about refine_lr * its scale per step, whatever
+        # else is in the batch (one scale over the batch made a result depend on its batch).
+        # Each shape's loss is divided by its scale, so delta's gradient is the features' and
+        # Adam's eps weighs as it did on the features themselves.
+        scale = planes0.abs().flatten(1).mean(1).clamp_min(1e-6)  # (K,)
+        s_p, s_g = scale.view(-1, 1, 1, 1, 1), scale.view(-1, 1)
+        dp = torch.zeros_like(planes0, requires_grad=True)
+        dg = torch.zeros_like(g0, requires_grad=True)
+        opt = torch.optim.Adam([dp, dg], lr=cfg.refine_lr)
         with torch.enable_grad():
             for _ in range(cfg.refine_steps):
-                sdf = m.sdf(planes, g, q)
+                sdf = m.sdf(planes0 + s_p * dp, g0 + s_g * dg, q)
                 loss = (
                     (sdf.abs() * on).sum(1) / on.sum(1)
                     + cfg.refine_free_weight
                     * (F.relu(-sdf) * free).sum(1)
                     / free.sum(1).clamp_min(1.0)
-                    + cfg.refine_prior * ((planes - planes0) / scale).pow(2).flatten(1).mean(1)
-                ).sum()
-                gp, gg = torch.autograd.grad(loss, [planes, g])
-                planes.grad, g.grad = gp, gg
+                    + cfg.refine_prior * dp.pow(2).flatten(1).mean(1)
+                ) / scale
+                loss = loss.sum()
+                dp.grad, dg.grad = torch.autograd.grad(loss, [dp, dg])
                 opt.step()
-        return planes.detach(), g.detach()
+        return (planes0 + s_p * dp).detach(), (g0 + s_g * dg).detach()
 
     def _carve(
         self,
