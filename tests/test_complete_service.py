@@ -540,6 +540,8 @@ def test_a_result_does_not_depend_on_its_batch():
     """An item completed alone and in a batch beside a larger object of the category gets the
     same mesh: the refinement's step size is each shape's own (it was the batch's mean feature
     scale), and each finer grid level evaluates each shape's own band."""
+    from scipy.spatial import cKDTree
+
     from services.complete.inference import Observation
     from services.complete.registry import ModelRegistry
 
@@ -551,5 +553,9 @@ def test_a_result_does_not_depend_on_its_batch():
     alone = comp.complete([obs])[0]
     together = comp.complete([Observation(other, other_cam, seed=1), obs])[1]
     assert len(alone.faces) > 0
-    np.testing.assert_allclose(together.vertices, alone.vertices, atol=1e-4)  # float rounding
-    np.testing.assert_array_equal(together.faces, alone.faces)
+    # the same surface up to float rounding, which can move or flip a marching-cubes vertex:
+    # mean nearest-vertex distance both ways 0.03 mm (measured); with the batch's mean feature
+    # scale it was 0.6-1.0 mm beside either of two neighbours
+    a, b = alone.vertices, together.vertices
+    mean_mm = 500.0 * (cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean())
+    assert mean_mm < 0.2, f"{mean_mm:.3f} mm between the item alone and in a batch"
