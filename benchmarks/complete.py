@@ -288,6 +288,34 @@ def _png(path: Path, examples: dict, levels: list[str], categories: list[str]) -
     plt.close(fig)
 
 
+def bench_scenes(
+    ex, level: str, category: str, count: int, order=None, skipped: list | None = None
+):
+    """Build the bench's scenes of one level and category in ``ex`` one after another, yielding
+    each scene's seed once it is built: seed = BASE_SEED + 10,000 x the level's place in LEVELS +
+    1,000 x the category's place in ``order`` (default: ``CATEGORIES``) + k, for k = 0, 1, ...
+    until ``count`` scenes are built or 3 x ``count`` seeds are tried; a seed without such a
+    placement is skipped (logged, and appended to ``skipped`` as {level, category, seed})."""
+    from scgrasp.errors import ScgraspError
+    from scgrasp.objects import CATEGORIES
+    from services.executor.core import ResetSpec
+
+    li, ci = LEVELS.index(level), list(order or CATEGORIES).index(category)
+    done, k = 0, -1
+    while done < count and k < 3 * count:
+        k += 1
+        seed = BASE_SEED + 10_000 * li + 1_000 * ci + k
+        try:
+            ex.reset(ResetSpec(seed, clutter=level, target_category=category))
+        except ScgraspError as e:  # no such placement for this seed: the next one
+            log.info("%s %s %d: skipped (%s)", level, category, seed, e)
+            if skipped is not None:
+                skipped.append({"level": level, "category": category, "seed": seed})
+            continue
+        done += 1
+        yield seed
+
+
 def batch_cost(completer, observations: list, sizes=(1, 4, 16), rounds: int = 4) -> dict:
     """Per-object wall seconds of ``completer.complete`` at each batch size (best of ``rounds``),
     every size over the same ``max(sizes)`` observations (in batches of that size): objects
@@ -308,13 +336,12 @@ def batch_cost(completer, observations: list, sizes=(1, 4, 16), rounds: int = 4)
 
 
 def main(argv: list[str] | None = None) -> int:
-    from scgrasp.errors import ScgraspError
     from scgrasp.objects import CATEGORIES
     from services.complete.data import Cube
     from services.complete.inference import InferenceConfig, Observation
     from services.complete.registry import DEFAULT_CHECKPOINTS, ModelRegistry
     from services.executor.config import ExecutorConfig
-    from services.executor.core import Executor, ResetSpec
+    from services.executor.core import Executor
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--per-category", type=int, default=10)
@@ -490,21 +517,9 @@ def main(argv: list[str] | None = None) -> int:
     # subset (--levels normal, --categories can) gets the full run's scenes
     order = [*CATEGORIES, *(c for c in cats if c not in CATEGORIES)]
     for level in levels:
-        li = LEVELS.index(level)
         for cat in cats:
-            ci = order.index(cat)
             completer = completers.get(cat)
-            done, k = 0, -1
-            while done < a.per_category and k < 3 * a.per_category:
-                k += 1
-                seed = BASE_SEED + 10_000 * li + 1_000 * ci + k
-                try:
-                    ex.reset(ResetSpec(seed, clutter=level, target_category=cat))
-                except ScgraspError as e:  # no such placement for this seed: the next one
-                    log.info("%s %s %d: skipped (%s)", level, cat, seed, e)
-                    skipped.append({"level": level, "category": cat, "seed": seed})
-                    continue
-                done += 1
+            for seed in bench_scenes(ex, level, cat, a.per_category, order, skipped):
                 cap = ex.capture()
                 gt = ex.ground_truth()
                 target = next(o for o in cap.objects if o.is_target)

@@ -23,21 +23,18 @@ import numpy as np
 import trimesh
 
 from benchmarks.complete import (
-    BASE_SEED,
-    LEVELS,
     POINTS,
+    bench_scenes,
     chamfer_fscore,
     observed_points,
     surface_samples,
     valid_mesh,
 )
-from scgrasp.errors import ScgraspError
 from scgrasp.geometry import pool_depth
-from scgrasp.objects import CATEGORIES
 from services.complete.inference import Completer, Observation
 from services.complete.registry import DEFAULT_CHECKPOINTS, ModelRegistry
 from services.executor.config import ExecutorConfig
-from services.executor.core import Executor, ResetSpec
+from services.executor.core import Executor
 
 log = logging.getLogger("oracle")
 
@@ -75,20 +72,9 @@ def main() -> int:
     comp = ForcedChoice(base.model, base.metadata, base.config)
     ex = Executor(ExecutorConfig(split="test"))
     ex.warm_up()
-    ci = CATEGORIES.index(a.category)
     scenes = []
     for level in a.levels.split(","):
-        li = LEVELS.index(level)
-        done, k = 0, -1
-        while done < a.per_category and k < 3 * a.per_category:
-            k += 1
-            seed = BASE_SEED + 10_000 * li + 1_000 * ci + k
-            try:
-                ex.reset(ResetSpec(seed, clutter=level, target_category=a.category))
-            except ScgraspError as e:  # no placement for this seed: the next one, as the bench
-                log.info("%s %d skipped: %s", level, seed, e)
-                continue
-            done += 1
+        for seed in bench_scenes(ex, level, a.category, a.per_category):
             cap = ex.capture()
             target = next(o for o in cap.objects if o.is_target)
             gt_pts = surface_samples(ex.ground_truth().meshes[target.id], POINTS, seed)
