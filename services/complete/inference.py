@@ -475,8 +475,8 @@ def multilevel_sdf_grids(
 
     def run(n: int, idx: torch.Tensor, i: int | None = None) -> torch.Tensor:
         """(K, M, 3) grid indices -> (K, M) of all shapes, or (1, M, 3) -> (1, M) of shape i."""
-        p, c = (planes, g) if i is None else (planes[i : i + 1], g[i : i + 1])
-        return batched_grid_sdf(model, p, c, n, idx, chunk, dtype)
+        shape, code = (planes, g) if i is None else (planes[i : i + 1], g[i : i + 1])
+        return batched_grid_sdf(model, shape, code, n, idx, chunk, dtype)
 
     n0 = levels[0]
     if first is not None:
