@@ -322,17 +322,28 @@ def batch_cost(completer, observations: list, sizes=(1, 4, 16), rounds: int = 4)
     differ in cost (a bowl's thin-wall level, an easy view's denser band), so batch 1 measured
     on other objects than batch 16 compared the objects as much as the batching. The sizes are
     interleaved, each round in the reverse order of the one before (1, 4, 16, then 16, 4, 1), so
-    a host whose speed drifts during the measurement favours no size."""
+    a host whose speed drifts during the measurement favours no size.
+
+    Returns {"seconds_per_object": {size: best}, "rounds": [{size: seconds} per round],
+    "ratio_by_round": [largest / smallest size per round]}: the rounds show how far this host
+    moved while it measured."""
     n = max(sizes)
     pool = [observations[i % len(observations)] for i in range(n)]
-    best = dict.fromkeys(sizes, np.inf)
+    per_round = []
     for r in range(rounds):
+        got = {}
         for b in sizes if r % 2 == 0 else sizes[::-1]:
             t0 = time.perf_counter()
             for i in range(0, n, b):
                 completer.complete(pool[i : i + b])
-            best[b] = min(best[b], (time.perf_counter() - t0) / n)
-    return {str(b): t for b, t in best.items()}
+            got[str(b)] = (time.perf_counter() - t0) / n
+        per_round.append({str(b): got[str(b)] for b in sizes})
+    lo, hi = str(min(sizes)), str(max(sizes))
+    return {
+        "seconds_per_object": {str(b): min(x[str(b)] for x in per_round) for b in sizes},
+        "rounds": per_round,
+        "ratio_by_round": [x[hi] / x[lo] for x in per_round],
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -625,7 +636,7 @@ def main(argv: list[str] | None = None) -> int:
         cat = max(batch_obs, key=lambda c: len(batch_obs[c]))
         batch = {
             "category": cat,
-            "seconds_per_object": batch_cost(completers[cat], batch_obs[cat]),
+            **batch_cost(completers[cat], batch_obs[cat]),
             "loadavg": os.getloadavg(),
         }
         s = batch["seconds_per_object"]
@@ -786,7 +797,9 @@ def main(argv: list[str] | None = None) -> int:
         f"Latency per request (1 item, {a.hypotheses} hypotheses, in-process, torch "
         f"{a.threads} thread): p50 {lat['p50']:.0f} ms, p99 {lat['p99']:.0f} ms. "
         f"Per-object cost by batch size: {batch.get('seconds_per_object')} s "
-        f"(ratio 16/1: {ratio}). Load average at the end: {data['loadavg_end']}; the "
+        f"(ratio 16/1: {ratio}; by round: "
+        f"{[round(x, 2) for x in batch.get('ratio_by_round', [])]}). "
+        f"Load average at the end: {data['loadavg_end']}; the "
         f"hypervisor took {percent(data['host_steal_fraction'])} of the machine's CPU time "
         "while the scenes ran (steal).",
     ]
