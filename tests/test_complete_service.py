@@ -559,3 +559,42 @@ def test_a_result_does_not_depend_on_its_batch():
     a, b = alone.vertices, together.vertices
     mean_mm = 500.0 * (cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean())
     assert mean_mm < 0.2, f"{mean_mm:.3f} mm between the item alone and in a batch"
+
+
+def test_hammer_lying_flat_on_a_bench_scene_within_bound():
+    """The fixed view's hammer stands on end, a pose the executor's scenes do not show (its bound
+    is loose); this is a hammer as they hold one, lying flat: the first easy-clutter scene of
+    ``benchmarks.complete`` (1005000), with the scene depth, as the bench completes it.
+    Session 26's checkpoint: 1.96 mm; session 20's: 4.48 mm (it would fail this bound)."""
+    from benchmarks.complete import POINTS as BENCH_POINTS
+    from benchmarks.complete import bench_scenes, chamfer_fscore, observed_points, surface_samples
+    from scgrasp.geometry import pool_depth
+    from services.complete.inference import Observation
+    from services.complete.registry import ModelRegistry
+    from services.executor.config import ExecutorConfig
+    from services.executor.core import Executor
+
+    ex = Executor(ExecutorConfig(split="test"))
+    ex.warm_up()
+    seed = next(bench_scenes(ex, "easy", "hammer", 1))
+    cap = ex.capture()
+    target = next(o for o in cap.objects if o.is_target)
+    gt = surface_samples(ex.ground_truth().meshes[target.id], BENCH_POINTS, seed)
+    obs = observed_points(cap, target.segmentation_id)
+    comp = ModelRegistry(DEFAULT_CHECKPOINTS).get("hammer")
+    r = comp.complete(
+        [
+            Observation(
+                obs,
+                cap.frame.camera.camera_to_world,
+                num_hypotheses=4,
+                seed=seed,
+                depth=pool_depth(cap.frame.depth, 4),
+                intrinsics=cap.frame.camera.intrinsics,
+            )
+        ]
+    )[0]
+    mesh = trimesh.Trimesh(r.vertices, r.faces, process=False)
+    cd = chamfer_fscore(surface_samples(mesh, BENCH_POINTS, seed + 3), gt)[0]
+    partial = chamfer_fscore(obs, gt)[0]
+    assert cd <= 3.0, f"hammer lying flat: Chamfer {cd:.2f} mm (partial cloud {partial:.2f} mm)"
