@@ -316,6 +316,22 @@ def bench_scenes(
         yield seed
 
 
+def bench_observation(cap, points: np.ndarray, seed: int, hypotheses: int = 4, pool: int = 4):
+    """The ``Observation`` the bench completes from a capture: the observed points, the camera,
+    ``hypotheses`` hypotheses from ``seed``, and the scene depth pooled ``pool`` x ``pool`` as the
+    orchestrator sends it (0: no depth, so no free-space carving)."""
+    from services.complete.inference import Observation
+
+    return Observation(
+        points,
+        cap.frame.camera.camera_to_world,
+        num_hypotheses=hypotheses,
+        seed=seed,
+        depth=pool_depth(cap.frame.depth, pool) if pool else None,
+        intrinsics=cap.frame.camera.intrinsics,
+    )
+
+
 def batch_cost(completer, observations: list, sizes=(1, 4, 16), rounds: int = 4) -> dict:
     """Per-object wall seconds of ``completer.complete`` at each batch size (best of ``rounds``),
     every size over the same ``max(sizes)`` observations (in batches of that size): objects
@@ -349,7 +365,7 @@ def batch_cost(completer, observations: list, sizes=(1, 4, 16), rounds: int = 4)
 def main(argv: list[str] | None = None) -> int:
     from scgrasp.objects import CATEGORIES
     from services.complete.data import Cube
-    from services.complete.inference import InferenceConfig, Observation
+    from services.complete.inference import InferenceConfig
     from services.complete.registry import DEFAULT_CHECKPOINTS, ModelRegistry
     from services.executor.config import ExecutorConfig
     from services.executor.core import Executor
@@ -563,16 +579,7 @@ def main(argv: list[str] | None = None) -> int:
                 row["chamfer_mirror_mm"], row["fscore_mirror"] = chamfer_fscore(mp, gt_pts)
                 pred_pts = None
                 if completer is not None:
-                    o = Observation(
-                        obs_pts,
-                        cam,
-                        num_hypotheses=a.hypotheses,
-                        seed=seed,
-                        depth=pool_depth(cap.frame.depth, a.free_space_pool)
-                        if a.free_space_pool
-                        else None,
-                        intrinsics=cap.frame.camera.intrinsics,
-                    )
+                    o = bench_observation(cap, obs_pts, seed, a.hypotheses, a.free_space_pool)
                     batch_obs.setdefault(cat, []).append(o)
                     if paired and len(latency) % 2 == 1:  # the baseline first every other time
                         t0 = time.perf_counter()

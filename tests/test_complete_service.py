@@ -567,9 +567,13 @@ def test_hammer_lying_flat_on_a_bench_scene_within_bound():
     ``benchmarks.complete`` (1005000), with the scene depth, as the bench completes it.
     Session 26's checkpoint: 1.96 mm; session 20's: 4.48 mm (it would fail this bound)."""
     from benchmarks.complete import POINTS as BENCH_POINTS
-    from benchmarks.complete import bench_scenes, chamfer_fscore, observed_points, surface_samples
-    from scgrasp.geometry import pool_depth
-    from services.complete.inference import Observation
+    from benchmarks.complete import (
+        bench_observation,
+        bench_scenes,
+        chamfer_fscore,
+        observed_points,
+        surface_samples,
+    )
     from services.complete.registry import ModelRegistry
     from services.executor.config import ExecutorConfig
     from services.executor.core import Executor
@@ -582,18 +586,7 @@ def test_hammer_lying_flat_on_a_bench_scene_within_bound():
     gt = surface_samples(ex.ground_truth().meshes[target.id], BENCH_POINTS, seed)
     obs = observed_points(cap, target.segmentation_id)
     comp = ModelRegistry(DEFAULT_CHECKPOINTS).get("hammer")
-    r = comp.complete(
-        [
-            Observation(
-                obs,
-                cap.frame.camera.camera_to_world,
-                num_hypotheses=4,
-                seed=seed,
-                depth=pool_depth(cap.frame.depth, 4),
-                intrinsics=cap.frame.camera.intrinsics,
-            )
-        ]
-    )[0]
+    r = comp.complete([bench_observation(cap, obs, seed)])[0]
     mesh = trimesh.Trimesh(r.vertices, r.faces, process=False)
     cd = chamfer_fscore(surface_samples(mesh, BENCH_POINTS, seed + 3), gt)[0]
     partial = chamfer_fscore(obs, gt)[0]

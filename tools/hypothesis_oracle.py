@@ -24,14 +24,14 @@ import trimesh
 
 from benchmarks.complete import (
     POINTS,
+    bench_observation,
     bench_scenes,
     chamfer_fscore,
     observed_points,
     surface_samples,
     valid_mesh,
 )
-from scgrasp.geometry import pool_depth
-from services.complete.inference import Completer, Observation
+from services.complete.inference import Completer
 from services.complete.registry import DEFAULT_CHECKPOINTS, ModelRegistry
 from services.executor.config import ExecutorConfig
 from services.executor.core import Executor
@@ -81,14 +81,7 @@ def main() -> int:
             obs_pts = observed_points(cap, target.segmentation_id)
             if len(obs_pts) < 32:
                 continue
-            obs = Observation(
-                obs_pts,
-                cap.frame.camera.camera_to_world,
-                num_hypotheses=a.hypotheses,
-                seed=seed,
-                depth=pool_depth(cap.frame.depth, 4),
-                intrinsics=cap.frame.camera.intrinsics,
-            )
+            obs = bench_observation(cap, obs_pts, seed, a.hypotheses)
             row = {"level": level, "seed": seed, "visible_fraction": target.visible_fraction}
             t0 = time.perf_counter()
             comp.force = None

@@ -17,9 +17,8 @@ import time
 import torch
 
 import services.complete.inference as inf
-from benchmarks.complete import BASE_SEED, LEVELS, observed_points
+from benchmarks.complete import BASE_SEED, LEVELS, bench_observation, observed_points
 from scgrasp.errors import ScgraspError
-from scgrasp.geometry import pool_depth
 from scgrasp.objects import CATEGORIES
 from services.complete.registry import DEFAULT_CHECKPOINTS, ModelRegistry
 from services.executor.config import ExecutorConfig
@@ -41,16 +40,7 @@ def observations(category: str, per_level: int = 6) -> list[inf.Observation]:
             target = next(o for o in cap.objects if o.is_target)
             pts = observed_points(cap, target.segmentation_id)
             if len(pts) >= 32:
-                out.append(
-                    inf.Observation(
-                        pts,
-                        cap.frame.camera.camera_to_world,
-                        num_hypotheses=4,
-                        seed=seed,
-                        depth=pool_depth(cap.frame.depth, 4),
-                        intrinsics=cap.frame.camera.intrinsics,
-                    )
-                )
+                out.append(bench_observation(cap, pts, seed))
     return out[:16]
 
 
