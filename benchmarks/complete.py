@@ -383,6 +383,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--refine-space", default=d.refine_space, choices=["latent", "planes"])
     ap.add_argument("--refine-lr", type=float, default=d.refine_lr)
     ap.add_argument(
+        "--cuboid-refine-lr",
+        type=float,
+        default=d.cuboid_refine_lr,
+        help="the refinement's lr for --cuboid-categories",
+    )
+    ap.add_argument(
         "--sdf-precision",
         default=d.sdf_precision,
         choices=["auto", "float32", "bfloat16"],
@@ -474,6 +480,7 @@ def main(argv: list[str] | None = None) -> int:
             refine_steps=a.refine_steps,
             refine_space=a.refine_space,
             refine_lr=a.refine_lr,
+            cuboid_refine_lr=a.cuboid_refine_lr,
             refine_queries=a.refine_queries,
             carve=not a.no_carve,
             carve_guard_px=a.carve_guard_px,
@@ -668,6 +675,7 @@ def main(argv: list[str] | None = None) -> int:
             "refine_steps": a.refine_steps,
             "refine_space": a.refine_space,
             "refine_lr": a.refine_lr,
+            "cuboid_refine_lr": a.cuboid_refine_lr,
             "refine_queries": a.refine_queries,
             "free_space_pool": a.free_space_pool,
             "carve": not a.no_carve,

@@ -132,7 +132,14 @@ class InferenceConfig:
     # triplane space cut the Chamfer by a fifth to two fifths for ~70 ms CPU)
     refine_steps: int = 10
     refine_space: str = "planes"
-    refine_lr: float = 0.1
+    # Adam moves every feature a gradient touches by about lr x its shape's scale per step,
+    # however small its gradient, so the lr sets how far the unseen parts drift. On 30
+    # normal-clutter bench scenes per category (benchmarks/results/refine_s27/), 0.05 against
+    # 0.1: Chamfer bowl 2.62 -> 2.22 mm (better in 28 of 30 scenes), apple 2.34 -> 2.16, can
+    # 1.70 -> 1.61, hammer 4.00 -> 3.80, bottle 2.47 -> 2.47; box 2.15 -> 2.25 (worse in 19 of
+    # 30), so the cuboid categories keep 0.1
+    refine_lr: float = 0.05
+    cuboid_refine_lr: float = 0.1  # refine_lr of the ``cuboid_categories``
     refine_free_weight: float = 1.0
     refine_prior: float = 1e-4
     refine_queries: int = 768  # every k-th of the scoring queries, at most this many
@@ -543,6 +550,10 @@ class Completer:
             " clouds)"
         )
         self.category = model.cfg.category
+        cfg = self.config
+        self.refine_lr = (
+            cfg.cuboid_refine_lr if self.category in cfg.cuboid_categories else cfg.refine_lr
+        )
         self.sdf_dtype = sdf_dtype(self.config.sdf_precision)
         c = self.config.band_cap_clamps
         self.band_cap = c * model.cfg.sdf_clamp if c > 0 else math.inf
@@ -757,7 +768,7 @@ class Completer:
             return self._refine_planes(q, on, free, *m.vae.decode(z))
         x0 = ((z - d.latent_mean) / d.latent_std).detach()
         x = x0.clone().requires_grad_(True)
-        opt = torch.optim.Adam([x], lr=cfg.refine_lr)
+        opt = torch.optim.Adam([x], lr=self.refine_lr)
         with torch.enable_grad():
             for _ in range(cfg.refine_steps):
                 planes, g = m.vae.decode(x * d.latent_std + d.latent_mean)
@@ -794,7 +805,7 @@ class Completer:
         s_p, s_g = scale.view(-1, 1, 1, 1, 1), scale.view(-1, 1)
         dp = torch.zeros_like(planes0, requires_grad=True)
         dg = torch.zeros_like(g0, requires_grad=True)
-        opt = torch.optim.Adam([dp, dg], lr=cfg.refine_lr)
+        opt = torch.optim.Adam([dp, dg], lr=self.refine_lr)
         with torch.enable_grad():
             for _ in range(cfg.refine_steps):
                 sdf = m.sdf(planes0 + s_p * dp, g0 + s_g * dg, q)
