@@ -497,6 +497,25 @@ def test_thin_walled_shape_is_meshed_one_level_finer():
     assert levels == {"bowl": 129, "apple": 65}
 
 
+def test_small_pieces_are_dropped_unless_the_camera_saw_them():
+    """``keep_large_pieces``: a piece under the area fraction goes, unless enough observed points
+    lie on it (a part seen beyond an occluder); points on the large piece do not save it."""
+    from services.complete.inference import keep_large_pieces
+
+    big = trimesh.creation.icosphere(subdivisions=3, radius=0.05)
+    small = trimesh.creation.icosphere(subdivisions=3, radius=0.01)
+    small.apply_translation([0.2, 0.0, 0.0])
+    mesh = trimesh.util.concatenate([big, small])
+    area = {"big": big.area, "both": mesh.area}
+    on_small = small.vertices[:12]
+    on_big = big.vertices[:200]
+    assert keep_large_pieces(mesh, 0.2).area == pytest.approx(area["big"])
+    assert keep_large_pieces(mesh, 0.2, on_big).area == pytest.approx(area["big"])
+    assert keep_large_pieces(mesh, 0.2, on_small[:9]).area == pytest.approx(area["big"])
+    assert keep_large_pieces(mesh, 0.2, on_small).area == pytest.approx(area["both"])
+    assert keep_large_pieces(mesh, 0.01).area == pytest.approx(area["both"])
+
+
 def test_pruned_ranking_chooses_as_the_full_ranking():
     """``rank_prune``: the seen-empty grid only for hypotheses that can still win. The same
     hypothesis and mesh as with every hypothesis evaluated, on views with the scene depth; a

@@ -63,6 +63,7 @@ import torch
 import torch._dynamo  # at start, not on first use: see below
 import torch.nn.functional as F
 import trimesh
+from scipy.spatial import cKDTree
 
 from scgrasp.geometry import observed_free
 from scgrasp.types import CameraIntrinsics, Plane
@@ -147,6 +148,11 @@ class InferenceConfig:
     # camera saw empty join the refinement's free-space probes (at most this many; 0 = off)
     refine_scene_free: int = 256
     keep_component_fraction: float = 0.2  # keep pieces with >= this fraction of the largest area
+    # ... or with at least this many observed points within keep_support_m (0: size alone): on
+    # 30 normal scenes per category (benchmarks/results/refine_s27/pieces/) bowl 2.22 -> 2.20 mm
+    # (better in 11, worse in 5: rim pieces the camera saw), apple 3 / 1, hammer 2 / 0 scenes
+    keep_support_points: int = 10
+    keep_support_m: float = 0.005
     # carving of the chosen SDF grid before marching cubes: inside points below the table, and
     # (with the scene depth) inside points the camera saw empty, in front of the observed depth by
     # more than ``carve_margin_m`` (depth noise), become outside
@@ -295,17 +301,33 @@ def free_space_probes(
     return np.concatenate([points - d * u for d in offsets])
 
 
-def keep_large_pieces(mesh: trimesh.Trimesh, fraction: float) -> trimesh.Trimesh:
+def keep_large_pieces(
+    mesh: trimesh.Trimesh,
+    fraction: float,
+    observed: np.ndarray | None = None,
+    support_m: float = 0.005,
+    support_points: int = 10,
+) -> trimesh.Trimesh:
     """Drop connected pieces (faces joined by shared edges, as ``Trimesh.split``) with less
-    than ``fraction`` of the largest piece's area. Labels and per-piece areas only: splitting
-    into meshes took 60-70 ms of a 129^3 bowl's request."""
+    than ``fraction`` of the largest piece's area, unless at least ``support_points`` of the
+    ``observed`` points (same frame) lie within ``support_m`` of the piece's vertices: a part
+    the camera saw is kept whatever its size (a hammer's handle end seen beyond an occluder
+    that hides the handle's middle). Labels and per-piece areas only: splitting into meshes
+    took 60-70 ms of a 129^3 bowl's request."""
     labels = trimesh.graph.connected_component_labels(
         mesh.face_adjacency, node_count=len(mesh.faces)
     )
     areas = np.bincount(labels, weights=mesh.area_faces)
     if len(areas) <= 1:
         return mesh
-    keep = areas[labels] >= fraction * areas.max()
+    keep_piece = areas >= fraction * areas.max()
+    if observed is not None and len(observed) and not keep_piece.all():
+        tree = cKDTree(np.asarray(observed, dtype=float))
+        for p in np.flatnonzero(~keep_piece):
+            verts = mesh.vertices[np.unique(mesh.faces[labels == p])]
+            near = tree.query_ball_point(verts, support_m)
+            keep_piece[p] = len(set().union(*near)) >= support_points
+    keep = keep_piece[labels]
     if keep.all():
         return mesh
     out = trimesh.Trimesh(mesh.vertices, mesh.faces[keep], process=False)
@@ -870,14 +892,27 @@ class Completer:
         return [i for i, gr in enumerate(grids) if 0 < -float(gr.min()) < cfg.thin_ratio * spacing]
 
     def _surface(
-        self, grid: np.ndarray, origin: np.ndarray, spacing: float, world_from_grid: np.ndarray
+        self,
+        grid: np.ndarray,
+        origin: np.ndarray,
+        spacing: float,
+        world_from_grid: np.ndarray,
+        observed: np.ndarray,
     ) -> trimesh.Trimesh | None:
-        """Marching cubes of a grid, to the world, large pieces only, outward (None: empty)."""
+        """Marching cubes of a grid, to the world, large or ``observed`` (world) pieces only,
+        outward (None: empty)."""
+        cfg = self.config
         verts, faces = extract_surface(grid, origin, spacing)
         if len(faces) == 0:
             return None
         mesh = trimesh.Trimesh(transform(world_from_grid, verts), faces, process=True)
-        mesh = keep_large_pieces(mesh, self.config.keep_component_fraction)
+        mesh = keep_large_pieces(
+            mesh,
+            cfg.keep_component_fraction,
+            observed if cfg.keep_support_points > 0 else None,
+            cfg.keep_support_m,
+            cfg.keep_support_points,
+        )
         if mesh.volume < 0:
             mesh.invert()
         return mesh
@@ -912,13 +947,13 @@ class Completer:
         cfg = self.config
         t1 = time.perf_counter()
         w = it.world_from_canonical
+        obs_w = np.asarray(it.obs.points, dtype=float)
         carved_grid, carved = self._carve(it, grid, origin, spacing, w)
-        mesh = self._surface(carved_grid, origin, spacing, w)
+        mesh = self._surface(carved_grid, origin, spacing, w, obs_w)
         if mesh is None:
             return "no surface: the SDF does not change sign in the cube (or all of it carved)"
         t2 = time.perf_counter()
         cam_w = np.asarray(it.obs.camera_to_world, dtype=float)[:3, 3]
-        obs_w = np.asarray(it.obs.points, dtype=float)
         meta: dict = {}
         final_grid, world_from_grid = carved_grid, w  # what the mesh was made of
         if cfg.icp:
@@ -929,7 +964,7 @@ class Completer:
             if meta["icp_applied"]:
                 # the observed free space stays where it is: carve the moved shape afresh
                 moved_grid, moved = self._carve(it, grid, origin, spacing, corr @ w)
-                again = self._surface(moved_grid, origin, spacing, corr @ w)
+                again = self._surface(moved_grid, origin, spacing, corr @ w, obs_w)
                 if again is not None:
                     mesh, carved, final_grid = again, moved, moved_grid
                 else:
