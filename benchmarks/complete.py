@@ -288,6 +288,19 @@ def _png(path: Path, examples: dict, levels: list[str], categories: list[str]) -
     plt.close(fig)
 
 
+def parse_category_values(text: str) -> tuple[tuple[str, float], ...]:
+    """'box=0.1,hammer=0.1' -> (("box", 0.1), ("hammer", 0.1)); '' -> ()."""
+    out = []
+    for part in (p.strip() for p in text.split(",")):
+        if not part:
+            continue
+        name, sep, value = part.partition("=")
+        if not sep:
+            raise SystemExit(f"--refine-lr-categories: {part!r} is not category=value")
+        out.append((name.strip(), float(value)))
+    return tuple(out)
+
+
 def bench_scenes(
     ex, level: str, category: str, count: int, order=None, skipped: list | None = None
 ):
@@ -383,10 +396,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--refine-space", default=d.refine_space, choices=["latent", "planes"])
     ap.add_argument("--refine-lr", type=float, default=d.refine_lr)
     ap.add_argument(
-        "--cuboid-refine-lr",
-        type=float,
-        default=d.cuboid_refine_lr,
-        help="the refinement's lr for --cuboid-categories",
+        "--refine-lr-categories",
+        default=",".join(f"{c}={lr}" for c, lr in d.refine_lr_categories),
+        help="category=lr,... : categories whose refinement lr is not --refine-lr ('' = none)",
     )
     ap.add_argument(
         "--sdf-precision",
@@ -480,7 +492,7 @@ def main(argv: list[str] | None = None) -> int:
             refine_steps=a.refine_steps,
             refine_space=a.refine_space,
             refine_lr=a.refine_lr,
-            cuboid_refine_lr=a.cuboid_refine_lr,
+            refine_lr_categories=parse_category_values(a.refine_lr_categories),
             refine_queries=a.refine_queries,
             carve=not a.no_carve,
             carve_guard_px=a.carve_guard_px,
@@ -675,7 +687,7 @@ def main(argv: list[str] | None = None) -> int:
             "refine_steps": a.refine_steps,
             "refine_space": a.refine_space,
             "refine_lr": a.refine_lr,
-            "cuboid_refine_lr": a.cuboid_refine_lr,
+            "refine_lr_categories": a.refine_lr_categories,
             "refine_queries": a.refine_queries,
             "free_space_pool": a.free_space_pool,
             "carve": not a.no_carve,

@@ -580,33 +580,41 @@ def test_a_result_does_not_depend_on_its_batch():
     assert mean_mm < 0.2, f"{mean_mm:.3f} mm between the item alone and in a batch"
 
 
-def test_hammer_lying_flat_on_a_bench_scene_within_bound():
-    """The fixed view's hammer stands on end, a pose the executor's scenes do not show (its bound
-    is loose); this is a hammer as they hold one, lying flat: the first easy-clutter scene of
-    ``benchmarks.complete`` (1005000), with the scene depth, as the bench completes it.
-    Session 26's checkpoint: 1.96 mm; session 20's: 4.48 mm (it would fail this bound)."""
+# bench scenes of ``benchmarks.complete`` (level, category, seed) with a Chamfer bound, completed
+# as the bench completes them (the scene depth included):
+# - hammer, the first easy scene (1005000): a hammer lying flat, as the executor's scenes hold
+#   one (the fixed view's hammer stands on end, and its bound is loose). Session 26's
+#   checkpoint 1.96 mm; session 20's 4.48 mm.
+# - bowl, normal clutter (1012009): the refinement's step size of session 27 (lr 0.05) 1.59
+#   mm; at the lr before (0.1) 2.16 mm (benchmarks/results/refine_s27/).
+BENCH_SCENE_BOUNDS = [("easy", "hammer", 1005000, 3.0), ("normal", "bowl", 1012009, 2.0)]
+
+
+@pytest.mark.parametrize("level,category,seed,bound_mm", BENCH_SCENE_BOUNDS)
+def test_bench_scene_within_bound(level, category, seed, bound_mm):
+    """A committed checkpoint, at the service's settings, completes a bench scene within its
+    bound (``BENCH_SCENE_BOUNDS``)."""
     from benchmarks.complete import POINTS as BENCH_POINTS
     from benchmarks.complete import (
         bench_observation,
-        bench_scenes,
         chamfer_fscore,
         observed_points,
         surface_samples,
     )
     from services.complete.registry import ModelRegistry
     from services.executor.config import ExecutorConfig
-    from services.executor.core import Executor
+    from services.executor.core import Executor, ResetSpec
 
     ex = Executor(ExecutorConfig(split="test"))
     ex.warm_up()
-    seed = next(bench_scenes(ex, "easy", "hammer", 1))
+    ex.reset(ResetSpec(seed, clutter=level, target_category=category))
     cap = ex.capture()
     target = next(o for o in cap.objects if o.is_target)
     gt = surface_samples(ex.ground_truth().meshes[target.id], BENCH_POINTS, seed)
     obs = observed_points(cap, target.segmentation_id)
-    comp = ModelRegistry(DEFAULT_CHECKPOINTS).get("hammer")
+    comp = ModelRegistry(DEFAULT_CHECKPOINTS).get(category)
     r = comp.complete([bench_observation(cap, obs, seed)])[0]
     mesh = trimesh.Trimesh(r.vertices, r.faces, process=False)
     cd = chamfer_fscore(surface_samples(mesh, BENCH_POINTS, seed + 3), gt)[0]
     partial = chamfer_fscore(obs, gt)[0]
-    assert cd <= 3.0, f"hammer lying flat: Chamfer {cd:.2f} mm (partial cloud {partial:.2f} mm)"
+    assert cd <= bound_mm, f"{category} {level} {seed}: Chamfer {cd:.2f} mm (partial {partial:.2f})"

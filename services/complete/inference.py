@@ -138,9 +138,12 @@ class InferenceConfig:
     # normal-clutter bench scenes per category (benchmarks/results/refine_s27/), 0.05 against
     # 0.1: Chamfer bowl 2.62 -> 2.22 mm (better in 28 of 30 scenes), apple 2.34 -> 2.16, can
     # 1.70 -> 1.61, hammer 4.00 -> 3.80, bottle 2.47 -> 2.47; box 2.15 -> 2.25 (worse in 19 of
-    # 30), so the cuboid categories keep 0.1
+    # 30). Categories that keep 0.1 (refine_lr_categories): box, whose cuboid fit reads the
+    # refined shape; hammer, whose picks went 27 -> 23 of 30 completion trials at 0.05 (5 lost,
+    # 1 gained; its completion 4.00 -> 3.78 mm) where box's and hammer's checkpoints were judged
+    # on completion and picks together
     refine_lr: float = 0.05
-    cuboid_refine_lr: float = 0.1  # refine_lr of the ``cuboid_categories``
+    refine_lr_categories: tuple[tuple[str, float], ...] = (("box", 0.1), ("hammer", 0.1))
     refine_free_weight: float = 1.0
     refine_prior: float = 1e-4
     refine_queries: int = 768  # every k-th of the scoring queries, at most this many
@@ -572,9 +575,8 @@ class Completer:
             " clouds)"
         )
         self.category = model.cfg.category
-        cfg = self.config
-        self.refine_lr = (
-            cfg.cuboid_refine_lr if self.category in cfg.cuboid_categories else cfg.refine_lr
+        self.refine_lr = dict(self.config.refine_lr_categories).get(
+            self.category, self.config.refine_lr
         )
         self.sdf_dtype = sdf_dtype(self.config.sdf_precision)
         c = self.config.band_cap_clamps
