@@ -329,6 +329,21 @@ def bench_scenes(
         yield seed
 
 
+def bench_target(ex, seed: int):
+    """The bench's view of the scene ``ex`` holds (built from ``seed``): (the capture, the
+    target's ``ObjectInfo``, ``POINTS`` samples of its true surface, its observed points), all
+    in the world frame."""
+    cap = ex.capture()
+    target = next(o for o in cap.objects if o.is_target)
+    gt_pts = surface_samples(ex.ground_truth().meshes[target.id], POINTS, seed)
+    return cap, target, gt_pts, observed_points(cap, target.segmentation_id)
+
+
+def completion_points(vertices: np.ndarray, faces: np.ndarray, seed: int) -> np.ndarray:
+    """The bench's ``POINTS`` surface samples of a completed mesh (world frame)."""
+    return surface_samples(trimesh.Trimesh(vertices, faces, process=False), POINTS, seed + 3)
+
+
 def bench_observation(cap, points: np.ndarray, seed: int, hypotheses: int = 4, pool: int = 4):
     """The ``Observation`` the bench completes from a capture: the observed points, the camera,
     ``hypotheses`` hypotheses from ``seed``, and the scene depth pooled ``pool`` x ``pool`` as the
@@ -566,12 +581,7 @@ def main(argv: list[str] | None = None) -> int:
         for cat in cats:
             completer = completers.get(cat)
             for seed in bench_scenes(ex, level, cat, a.per_category, order, skipped):
-                cap = ex.capture()
-                gt = ex.ground_truth()
-                target = next(o for o in cap.objects if o.is_target)
-                gt_mesh = gt.meshes[target.id]
-                gt_pts = surface_samples(gt_mesh, POINTS, seed)
-                obs_pts = observed_points(cap, target.segmentation_id)
+                cap, target, gt_pts, obs_pts = bench_target(ex, seed)
                 cam = cap.frame.camera.camera_to_world
                 row = {
                     "level": level,
@@ -615,8 +625,7 @@ def main(argv: list[str] | None = None) -> int:
                     row["mode"] = completer.mode
                     row["success"] = valid_mesh(res.vertices, res.faces)
                     if row["success"]:
-                        pm = trimesh.Trimesh(res.vertices, res.faces, process=False)
-                        pred_pts = surface_samples(pm, POINTS, seed + 3)
+                        pred_pts = completion_points(res.vertices, res.faces, seed)
                         row["chamfer_mm"], row["fscore_5mm"] = chamfer_fscore(pred_pts, gt_pts)
                     row["chosen_surface_error_mm"] = 1e3 * next(
                         h.surface_error_m for h in res.hypotheses if h.chosen

@@ -594,12 +594,11 @@ BENCH_SCENE_BOUNDS = [("easy", "hammer", 1005000, 3.0), ("normal", "bowl", 10120
 def test_bench_scene_within_bound(level, category, seed, bound_mm):
     """A committed checkpoint, at the service's settings, completes a bench scene within its
     bound (``BENCH_SCENE_BOUNDS``)."""
-    from benchmarks.complete import POINTS as BENCH_POINTS
     from benchmarks.complete import (
         bench_observation,
+        bench_target,
         chamfer_fscore,
-        observed_points,
-        surface_samples,
+        completion_points,
     )
     from services.complete.registry import ModelRegistry
     from services.executor.config import ExecutorConfig
@@ -608,13 +607,9 @@ def test_bench_scene_within_bound(level, category, seed, bound_mm):
     ex = Executor(ExecutorConfig(split="test"))
     ex.warm_up()
     ex.reset(ResetSpec(seed, clutter=level, target_category=category))
-    cap = ex.capture()
-    target = next(o for o in cap.objects if o.is_target)
-    gt = surface_samples(ex.ground_truth().meshes[target.id], BENCH_POINTS, seed)
-    obs = observed_points(cap, target.segmentation_id)
+    cap, _, gt, obs = bench_target(ex, seed)
     comp = ModelRegistry(DEFAULT_CHECKPOINTS).get(category)
     r = comp.complete([bench_observation(cap, obs, seed)])[0]
-    mesh = trimesh.Trimesh(r.vertices, r.faces, process=False)
-    cd = chamfer_fscore(surface_samples(mesh, BENCH_POINTS, seed + 3), gt)[0]
+    cd = chamfer_fscore(completion_points(r.vertices, r.faces, seed), gt)[0]
     partial = chamfer_fscore(obs, gt)[0]
     assert cd <= bound_mm, f"{category} {level} {seed}: Chamfer {cd:.2f} mm (partial {partial:.2f})"

@@ -23,15 +23,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-import trimesh
 
 from benchmarks.complete import (
-    POINTS,
     bench_observation,
     bench_scenes,
+    bench_target,
     chamfer_fscore,
-    observed_points,
-    surface_samples,
+    completion_points,
     valid_mesh,
 )
 from services.complete.inference import Completer
@@ -85,10 +83,7 @@ def main() -> int:
     ex.warm_up()
     rows = []
     for seed in bench_scenes(ex, a.level, a.category, a.per_category):
-        cap = ex.capture()
-        target = next(o for o in cap.objects if o.is_target)
-        gt_pts = surface_samples(ex.ground_truth().meshes[target.id], POINTS, seed)
-        obs_pts = observed_points(cap, target.segmentation_id)
+        cap, target, gt_pts, obs_pts = bench_target(ex, seed)
         if len(obs_pts) < 32:
             continue
         row = {"seed": seed, "object": target.name, "visible_fraction": target.visible_fraction}
@@ -99,8 +94,7 @@ def main() -> int:
             if not valid_mesh(r.vertices, r.faces):
                 row[k] = None
                 continue
-            pm = trimesh.Trimesh(r.vertices, r.faces, process=False)
-            cd, f = chamfer_fscore(surface_samples(pm, POINTS, seed + 3), gt_pts)
+            cd, f = chamfer_fscore(completion_points(r.vertices, r.faces, seed), gt_pts)
             row[k] = [cd, f]
         log.info(
             "%s %d: %s (%.1fs)",
