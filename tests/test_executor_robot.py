@@ -6,6 +6,8 @@ objects, so it does not depend on ``services/executor/world.py``.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pybullet
 import pytest
@@ -138,6 +140,45 @@ def test_planner_free_space_and_goal_inside_table(world):
     assert inside is not None
     res = plan(panda, panda.arm_q(), inside, obstacles, 0.04, rng)
     assert res.path is None and res.reason.startswith("goal invalid")
+
+
+def test_plan_does_not_depend_on_the_machines_speed(world, monkeypatch):
+    """The same seed gives the same path and leaves the RNG in the same state when every segment
+    check is 20 ms slower (a loaded machine): the shortcutting counts tries, not seconds."""
+    import services.executor.planner as planner
+
+    panda = world.panda
+    wall = world.add("box", (0.2, 0.04, 0.4), (0.5, 0.0))  # blocks the straight joint path
+    world.settle()
+    goal = panda.ik(top_down(0.55, 0.2, 0.12, 0.3), rng=np.random.default_rng(1))
+    assert goal is not None
+    shortcut_inputs = []
+    shortcut = planner._shortcut
+
+    def counted_shortcut(checker, path, *args):
+        shortcut_inputs.append(len(path))
+        return shortcut(checker, path, *args)
+
+    monkeypatch.setattr(planner, "_shortcut", counted_shortcut)
+
+    def run():
+        rng = np.random.default_rng(5)
+        res = plan(panda, panda.arm_q(), goal, [world.table, wall], 0.04, rng)
+        assert res.path is not None, res.reason
+        return np.asarray(res.path), rng.integers(0, 2**62)
+
+    path_fast, next_fast = run()
+    valid = planner._segment_valid
+
+    def slow_valid(*args):
+        time.sleep(0.02)
+        return valid(*args)
+
+    monkeypatch.setattr(planner, "_segment_valid", slow_valid)
+    path_slow, next_slow = run()
+    assert shortcut_inputs and min(shortcut_inputs) > 2  # RRTConnect ran, then the shortcuts
+    assert path_fast.shape == path_slow.shape and np.array_equal(path_fast, path_slow)
+    assert next_fast == next_slow
 
 
 def test_grasp_through_table_is_no_plan_and_moves_nothing(world):

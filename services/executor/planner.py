@@ -6,10 +6,13 @@ restored bit-exactly after every query batch, and no simulation step happens in 
 planning never disturbs the world.
 
 Planning: OMPL RRTConnect (ompl 2.0.1, nanobind bindings) in the 7-D joint box, a plain Python
-validity checker, a wall-clock time limit, optional time-bounded shortcutting, then linear
+validity checker, a wall-clock time limit, a fixed number of random shortcut tries, then linear
 interpolation to a maximum joint step. OMPL's global seed is re-drawn from the injected numpy RNG
 before each query, which makes plans reproducible for a seed (OMPL logs an error about re-seeding,
-silenced here; the sequence is still deterministic, measured).
+silenced here; the sequence is still deterministic, measured). RRTConnect stops at its first
+solution, so its time limit only decides when to give up; the shortcutting is bounded by a count,
+not a clock, so a loaded machine plans the same path (and leaves the RNG in the same state) as an
+idle one.
 """
 
 from __future__ import annotations
@@ -32,7 +35,9 @@ class PlannerParams:
 
     Attributes:
         time_limit: RRTConnect wall-clock limit per query, s.
-        simplify_time: wall-clock budget for shortcutting, s (0 skips it).
+        shortcut_tries: random shortcut attempts after RRTConnect (0 skips them). A count, not a
+            time budget: until session 28 it was 0.1 s of wall clock, so the path, and every draw
+            from the RNG after it, depended on the machine's load.
         margin: clearance demanded between robot links and obstacles / table, m.
         self_margin: clearance demanded between non-adjacent robot links, m.
         resolution: OMPL longest valid segment as a fraction of the joint box diagonal.
@@ -45,7 +50,7 @@ class PlannerParams:
     """
 
     time_limit: float = 1.5
-    simplify_time: float = 0.1
+    shortcut_tries: int = 50
     margin: float = 0.005
     self_margin: float = 0.002
     resolution: float = 0.005
@@ -171,20 +176,29 @@ def _shortcut(
     checker: CollisionChecker,
     path: list[np.ndarray],
     rng: np.random.Generator,
-    budget_s: float,
+    tries_max: int,
     step: float,
 ) -> list[np.ndarray]:
-    """Random shortcutting until ``budget_s`` runs out (waypoint i to j replaced by a segment)."""
-    t_end = time.perf_counter() + budget_s
+    """Random shortcutting, ``tries_max`` tries (waypoint i to j replaced by a valid segment).
+
+    A pair found invalid is not checked again until the path changes, and the loop ends once
+    every pair two or more waypoints apart is known invalid (a 3-waypoint path: after one check).
+    """
     path = [np.asarray(q, dtype=float) for q in path]
+    invalid: set[tuple[int, int]] = set()
     tries = 0
-    while len(path) > 2 and time.perf_counter() < t_end and tries < 50:
+    while len(path) > 2 and tries < tries_max:
+        if len(invalid) == (len(path) - 1) * (len(path) - 2) // 2:
+            break
         tries += 1
-        i, j = sorted(rng.choice(len(path), size=2, replace=False))
-        if j - i < 2:
+        i, j = (int(k) for k in sorted(rng.choice(len(path), size=2, replace=False)))
+        if j - i < 2 or (i, j) in invalid:
             continue
         if _segment_valid(checker, path[i], path[j], step):
             path = path[: i + 1] + path[j:]
+            invalid.clear()
+        else:
+            invalid.add((i, j))
     return path
 
 
@@ -240,8 +254,8 @@ def plan(
             path = _ompl_plan(panda, checker, start_q, goal_q, seed, params)
             if path is None:
                 return PlanResult(None, "no path found", time.perf_counter() - t0, checker.checks)
-            if params.simplify_time > 0:
-                path = _shortcut(checker, path, rng, params.simplify_time, step)
+            if params.shortcut_tries > 0:
+                path = _shortcut(checker, path, rng, params.shortcut_tries, step)
     path = interpolate(path, params.interp_step)
     return PlanResult(path, "ok", time.perf_counter() - t0, checker.checks)
 
