@@ -1,10 +1,11 @@
 """Paired comparison of two bench-complete runs (same scenes), by hammer head variant.
 
-    python benchmarks/results/hammer_s28/scripts/compare.py A/complete.json B/complete.json
+python benchmarks/results/hammer_s28/scripts/compare.py A/complete.json B/complete.json
 """
 
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -18,7 +19,7 @@ def variant(name: str) -> str:
     return known[int(rng.choice(len(known), p=np.asarray(fam._WEIGHTS["hammer"])))]
 
 
-a, b = (json.load(open(p)) for p in sys.argv[1:3])
+a, b = (json.loads(Path(p).read_text()) for p in sys.argv[1:3])
 ra = {(r["level"], r["seed"]): r for r in a["rows"]}
 rb = {(r["level"], r["seed"]): r for r in b["rows"]}
 keys = sorted(set(ra) & set(rb))
