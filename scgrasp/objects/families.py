@@ -825,6 +825,17 @@ _FAMILIES: dict[str, Callable[[np.random.Generator, str], tuple[trimesh.Trimesh,
 assert tuple(sorted(_FAMILIES)) == tuple(sorted(CATEGORIES))
 
 
+def _draw_variant(category: str, rng: np.random.Generator) -> str:
+    """The variant a seed's generator draws first (``_WEIGHTS``), before the family's draws."""
+    known = VARIANTS[category]
+    return str(known[int(rng.choice(len(known), p=np.asarray(_WEIGHTS[category])))])
+
+
+def drawn_variant(category: str, seed: int) -> str:
+    """The variant ``generate(category, seed)`` makes when none is named."""
+    return _draw_variant(category, np.random.default_rng(int(seed)))
+
+
 def generate(category: str, seed: int, variant: str | None = None) -> ObjectModel:
     """One procedural object, a pure function of its arguments.
 
@@ -845,7 +856,7 @@ def generate(category: str, seed: int, variant: str | None = None) -> ObjectMode
     if seed < 0:
         raise ValueError(f"seed must be >= 0, got {seed}")
     rng = np.random.default_rng(seed)
-    drawn = str(known[int(rng.choice(len(known), p=np.asarray(_WEIGHTS[category])))])
+    drawn = _draw_variant(category, rng)
     chosen = variant or drawn
     mesh, spec = _FAMILIES[category](rng, chosen)
     volume = float(mesh.volume)

@@ -9,15 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from scgrasp.objects import families as fam
-
-
-def variant(name: str) -> str:
-    """The head variant that ``families.build`` draws for the object's seed."""
-    rng = np.random.default_rng(int(name.split("-")[1]))
-    known = fam.VARIANTS["hammer"]
-    return known[int(rng.choice(len(known), p=np.asarray(fam._WEIGHTS["hammer"])))]
-
+from scgrasp.objects.families import drawn_variant
 
 a, b = (json.loads(Path(p).read_text()) for p in sys.argv[1:3])
 ra = {(r["level"], r["seed"]): r for r in a["rows"]}
@@ -25,7 +17,11 @@ rb = {(r["level"], r["seed"]): r for r in b["rows"]}
 keys = sorted(set(ra) & set(rb))
 by: dict = {}
 for k in keys:
-    v = variant(ra[k]["object"]) if ra[k]["category"] == "hammer" else ra[k]["category"]
+    v = (
+        drawn_variant("hammer", int(ra[k]["object"].split("-")[1]))
+        if ra[k]["category"] == "hammer"
+        else ra[k]["category"]
+    )
     by.setdefault(v, []).append(k)
     by.setdefault("all", []).append(k)
 print(f"{'group':10s} {'n':>3s} {'A mm':>7s} {'B mm':>7s} {'A F':>6s} {'B F':>6s} better/worse")
