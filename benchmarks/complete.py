@@ -153,13 +153,16 @@ def model_cube(completer, category: str):
     return Cube(half=float(cfg.cube_half), center=tuple(float(v) for v in cfg.cube_center))
 
 
-def outside_cube(gt_pts: np.ndarray, obs_pts: np.ndarray, camera_position, cube) -> float:
+def outside_cube(
+    gt_pts: np.ndarray, obs_pts: np.ndarray, camera_position, cube, yaw: str = "camera"
+) -> float:
     """Fraction of the ground-truth surface samples outside ``cube`` in the canonical frame the
-    model builds from this observation: what no completion by that model can reach."""
+    model builds from this observation (``yaw``: its ``canonical_yaw``): what no completion by
+    that model can reach."""
     from services.complete.data import canonical_from_observation
     from services.complete.inference import transform
 
-    w_c = canonical_from_observation(obs_pts, camera_position)
+    w_c = canonical_from_observation(obs_pts, camera_position, yaw)
     return cube.outside_fraction(transform(np.linalg.inv(w_c), gt_pts))
 
 
@@ -598,7 +601,11 @@ def main(argv: list[str] | None = None) -> int:
                     continue
                 row["chamfer_partial_mm"], row["fscore_partial"] = chamfer_fscore(obs_pts, gt_pts)
                 row["gt_outside_cube"] = outside_cube(
-                    gt_pts, obs_pts, cam[:3, 3], model_cube(completer, cat)
+                    gt_pts,
+                    obs_pts,
+                    cam[:3, 3],
+                    model_cube(completer, cat),
+                    completer.model.cfg.canonical_yaw if completer else "camera",
                 )
                 tm = place_template(templates[cat], obs_pts, cam[:3, 3], seed)
                 tp = surface_samples(tm, POINTS, seed + 1)

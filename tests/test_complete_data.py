@@ -380,3 +380,90 @@ def test_smooth_surface_normals_follow_a_coarse_round_handle():
     # measured: median 6.0 -> 1.7 degrees, 90th percentile 11.5 -> 5.7
     assert np.median(errs[True]) < 0.5 * np.median(errs[False])
     assert np.percentile(errs[True], 90) < 0.7 * np.percentile(errs[False], 90)
+
+
+def _rod(yaw: float, rng: np.random.Generator, n: int = 400) -> np.ndarray:
+    """(n, 3) points of a 30 x 4 cm rod lying on the table at ``yaw``, centred at (0.5, 0.1)."""
+    p = np.stack(
+        [rng.uniform(-0.15, 0.15, n), rng.uniform(-0.02, 0.02, n), rng.uniform(0, 0.03, n)]
+    )
+    c, s = np.cos(yaw), np.sin(yaw)
+    xy = np.array([[c, -s], [s, c]]) @ p[:2]
+    return np.stack([xy[0] + 0.5, xy[1] + 0.1, p[2]], 1)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.7, 2.0, -2.6])
+def test_principal_frame_lays_the_long_axis_along_x_with_the_camera_on_minus_y(yaw):
+    rng = np.random.default_rng(3)
+    pts, cam = _rod(yaw, rng), np.array([-0.2, -0.4, 0.8])
+    w_can = D.canonical_from_observation(pts, cam, yaw="principal")
+    can_w = np.linalg.inv(w_can)
+    p = pts @ can_w[:3, :3].T + can_w[:3, 3]
+    c = can_w[:3, :3] @ cam + can_w[:3, 3]
+    assert np.ptp(p[:, 0]) > 0.25 and np.ptp(p[:, 1]) < 0.05  # the rod along x
+    assert c[1] < 0  # the camera on the -y side
+    np.testing.assert_allclose(p[:, :2].mean(0), 0.0, atol=1e-9)  # same origin as "camera"
+    np.testing.assert_allclose(w_can[:3, 2], [0, 0, 1])  # gravity kept
+    # the camera frame is the same rod turned: only the turn about z differs
+    w_cam = D.canonical_from_observation(pts, cam)
+    np.testing.assert_allclose(w_can[:3, 3], w_cam[:3, 3])
+    with pytest.raises(ValueError, match="yaw"):
+        D.canonical_from_observation(pts, cam, yaw="object")
+
+
+def test_reframed_views_are_the_same_world_points_in_the_principal_frame(dataset):
+    out, _ = dataset
+    views = D.load_views(out)
+    before = {k: v.copy() for k, v in views.arrays.items()}
+    D.reframe_views(views, "principal")
+    a = views.arrays
+    for i in range(len(views)):
+        for k in ("partial_points", "surface_points", "sdf_points"):
+            w0 = before[k][i] @ before["world_from_canonical"][i][:3, :3].T
+            w1 = a[k][i] @ a["world_from_canonical"][i][:3, :3].T
+            np.testing.assert_allclose(w1, w0, atol=1e-5)
+    np.testing.assert_array_equal(a["sdf_values"], before["sdf_values"])
+
+
+def test_principal_yaw_checkpoint_trains_and_completes_in_its_frame(dataset, tmp_path):
+    """A diffusion stage reset with canonical_yaw "principal" trains on turned views, and
+    inference canonicalises its observations into the same frame."""
+    from services.complete.inference import Completer, Observation
+
+    out, _ = dataset
+    tiny = _tiny_model_cfg()
+    Trainer(_tiny_train_config(out, tmp_path, max_steps=4, stage="all", model=tiny)).run()
+    cfg = _tiny_train_config(
+        out,
+        tmp_path,
+        max_steps=4,
+        stage="diffusion",
+        reset_diffusion=True,
+        model={"canonical_yaw": "principal"},
+    )
+    trainer = Trainer(cfg)
+    raw = D.load_views(out)
+    for views in (trainer.train_views, trainer.val_views):
+        for i in range(len(views)):
+            a = views.arrays
+            w_can, part = a["world_from_canonical"][i], a["partial_points"][i]
+            pts_w = part @ w_can[:3, :3].T + w_can[:3, 3]
+            want = D.canonical_from_observation(
+                pts_w, a["world_from_camera"][i][:3, 3], "principal"
+            )
+            # the stored partial is a subsample: its centroid is the frame's to within mm
+            np.testing.assert_allclose(w_can[:3, :3], want[:3, :3], atol=1e-6)
+    assert not np.allclose(
+        trainer.train_views.arrays["world_from_canonical"],
+        raw.arrays["world_from_canonical"][: len(trainer.train_views)],
+    )
+    trainer.run()
+    model, meta = load_checkpoint(tmp_path / "box.pt")
+    assert model.cfg.canonical_yaw == "principal"
+    assert meta["diffusion_reset"] == {"canonical_yaw": "principal"}
+    a = raw.arrays
+    w_can = a["world_from_canonical"][0]
+    pts_w = a["partial_points"][0] @ w_can[:3, :3].T + w_can[:3, 3]
+    item = Completer(model, meta)._prepare(Observation(pts_w, a["world_from_camera"][0]))
+    want = D.canonical_from_observation(pts_w, a["world_from_camera"][0][:3, 3], "principal")
+    np.testing.assert_allclose(item.world_from_canonical, want, atol=1e-9)

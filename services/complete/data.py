@@ -205,20 +205,50 @@ def _look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
     return m
 
 
+#: How ``canonical_from_observation`` turns the frame about z (``ModelConfig.canonical_yaw``).
+CANONICAL_YAWS = ("camera", "principal")
+
+
+def principal_yaw(points: np.ndarray, camera_position: np.ndarray) -> np.ndarray:
+    """(4, 4) rotation about z, ``frame_from_principal``: x along the principal axis of the
+    (N, 3) ``points``' horizontal spread (the eigenvector of the largest eigenvalue of their
+    xy covariance), signed so that the camera lies on the -y side of that axis (on it, the -x
+    side). Both arguments in the same z-up frame, metres.
+
+    A hammer's handle (or, when the handle is hidden, its head) then lies along x whatever its
+    turn on the table, so the model need not learn every turn of it."""
+    xy = points[:, :2] - points[:, :2].mean(0)
+    _, vec = np.linalg.eigh(xy.T @ xy)
+    a = vec[:, 1]
+    b = np.array([-a[1], a[0]])  # z x a
+    c = np.asarray(camera_position, dtype=float)[:2] - points[:, :2].mean(0)
+    side = float(c @ b)
+    if side > 1e-9 or (abs(side) <= 1e-9 and float(c @ a) > 0):
+        a, b = -a, -b
+    m = np.eye(4)
+    m[:2, 0], m[:2, 1] = a, b
+    return m
+
+
 def canonical_from_observation(
-    points_world: np.ndarray, camera_position_world: np.ndarray
+    points_world: np.ndarray, camera_position_world: np.ndarray, yaw: str = "camera"
 ) -> np.ndarray:
     """The model's canonical frame for one observation, as a (4, 4) ``world_from_canonical``.
 
     Needs gravity (world +z up, table at z=0) and the camera position. Origin: (mean x, mean y)
     of the visible points, z=0 (their footprint centroid on the table). Axes: z stays up; the
     frame is turned about z so that the camera lies on the canonical -x axis (canonical
-    camera position = (-d, 0, h) with d > 0). Metric scale (no normalisation).
+    camera position = (-d, 0, h) with d > 0), or with ``yaw="principal"`` then turned again by
+    ``principal_yaw`` (x along the visible points' longest horizontal extent). Metric scale (no
+    normalisation).
 
     Args:
         points_world: (N, 3) float partial cloud, metres, world frame.
         camera_position_world: (3,) camera centre, metres, world frame.
+        yaw: one of ``CANONICAL_YAWS``.
     """
+    if yaw not in CANONICAL_YAWS:
+        raise ValueError(f"yaw must be one of {CANONICAL_YAWS}, got {yaw!r}")
     o = np.array([points_world[:, 0].mean(), points_world[:, 1].mean(), 0.0])
     d = np.asarray(camera_position_world, dtype=float)[:2] - o[:2]
     n = float(np.linalg.norm(d))
@@ -228,6 +258,11 @@ def canonical_from_observation(
     ey = np.cross(ez, ex)
     m = np.eye(4)
     m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = ex, ey, ez, o
+    if yaw == "principal":
+        inv = np.linalg.inv(m)
+        p = _transform(inv, np.asarray(points_world, dtype=float))
+        cam = _transform(inv, np.asarray(camera_position_world, dtype=float)[None])[0]
+        m = m @ principal_yaw(p, cam)
     return m
 
 
@@ -938,6 +973,7 @@ ARRAY_KEYS_PER_VIEW = (
     "surface_points",
     "surface_normals",
     "world_from_canonical",
+    "world_from_camera",
     "visible_fraction",
     "occlusion_kind",
     "pose_kind",
@@ -981,6 +1017,26 @@ def load_views(folder: str | Path, keys: tuple[str, ...] = ARRAY_KEYS_PER_VIEW) 
                 parts[k].append(z[k])
             sidx.append(np.full(len(z["partial_count"]), i))
     return ViewSet({k: np.concatenate(v) for k, v in parts.items()}, np.concatenate(sidx), manifest)
+
+
+def reframe_views(views: ViewSet, yaw: str) -> None:
+    """Turn every view of ``views`` (stored in the camera-yaw canonical frame) in place into the
+    ``yaw`` frame of ``canonical_from_observation``, from its stored partial points: its point
+    and normal arrays and ``world_from_canonical`` (needs ``world_from_camera`` loaded)."""
+    if yaw == "camera":
+        return
+    if yaw not in CANONICAL_YAWS:
+        raise ValueError(f"yaw must be one of {CANONICAL_YAWS}, got {yaw!r}")
+    a = views.arrays
+    for v in range(len(views)):
+        w_can = a["world_from_canonical"][v]
+        cam = _transform(np.linalg.inv(w_can), a["world_from_camera"][v][None, :3, 3])[0]
+        r = principal_yaw(a["partial_points"][v], cam)
+        rot = r[:3, :3].astype(a["partial_points"].dtype)
+        for k in ("partial_points", "sdf_points", "surface_points", "surface_normals"):
+            if k in a:
+                a[k][v] = a[k][v] @ rot  # p_principal = rot^T p, as rows
+        a["world_from_canonical"][v] = w_can @ r
 
 
 # --------------------------------------------------------------------------- CLI

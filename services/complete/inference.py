@@ -593,7 +593,7 @@ class Completer:
         t_w = np.linalg.inv(w_t)
         pts_t = transform(t_w, np.asarray(obs.points, dtype=float))
         cam_t = transform(t_w, np.asarray(obs.camera_to_world, dtype=float)[None, :3, 3])[0]
-        t_can = canonical_from_observation(pts_t, cam_t)
+        t_can = canonical_from_observation(pts_t, cam_t, self.model.cfg.canonical_yaw)
         w_can = w_t @ t_can
         can_w = np.linalg.inv(w_can)
         partial = transform(can_w, np.asarray(obs.points, dtype=float))

@@ -89,6 +89,12 @@ class ModelConfig:
     # shape departs from the conditional mean, count for little; v weighs them (1 + SNR) times
     # more (see bench diversity)
     diff_prediction: str = "x0"
+    # how the observation's canonical frame is turned about z (``data.CANONICAL_YAWS``): "camera"
+    # (the camera on -x; every checkpoint before session 29) or "principal" (x along the visible
+    # points' longest horizontal extent, the camera on the -y side). The stage-1 and VAE stages
+    # see shapes at every turn, so only the diffusion stage (its latents and conditioning) and
+    # inference depend on it
+    canonical_yaw: str = "camera"
 
     def to_dict(self) -> dict:
         """JSON / weights_only-safe dict (tuples become lists)."""

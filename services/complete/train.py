@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from services.complete.data import ViewSet, load_views
+from services.complete.data import ViewSet, load_views, reframe_views
 from services.complete.model import (
     CompletionModel,
     LatentDiffusion,
@@ -64,6 +64,7 @@ DIFFUSION_FIELDS = {
     "timesteps",
     "ddim_steps",
     "diff_prediction",
+    "canonical_yaw",
 }
 # ModelConfig fields only the VAE stage (and so the diffusion stage on its latents) reads (what
 # --reset-vae may change, besides the diffusion fields)
@@ -413,6 +414,10 @@ class Trainer:
             mcfg = ModelConfig.from_dict({**mcfg.to_dict(), **cfg.model})
             self.model = CompletionModel(mcfg)
             self.meta = {"stages_done": [], "steps": {}, "seconds": {}}
+        if self.model.cfg.canonical_yaw != "camera":
+            for v in (self.train_views, self.val_views):
+                reframe_views(v, self.model.cfg.canonical_yaw)
+            log.info("views turned into the %r canonical frame", self.model.cfg.canonical_yaw)
         self.state = (
             torch.load(self.state_path, weights_only=True)
             if self.state_path.exists() and not (cfg.fresh or cfg.reset_diffusion or cfg.reset_vae)
