@@ -18,7 +18,7 @@ import json
 import numpy as np
 import torch
 
-from services.complete.data import load_views
+from services.complete.data import load_views, reframe_views
 from services.complete.model import load_checkpoint
 from services.complete.train import Batcher, Stage, TrainConfig, split_views
 
@@ -33,16 +33,27 @@ def main() -> None:
     torch.set_num_threads(a.threads)
     views = load_views(a.data)
     cfg = TrainConfig(category=views.manifest["category"], data=a.data, out="unused.pt")
-    # the same batches (views, query points, input draws) for every checkpoint and stage
-    batches = {}
-    for split, vs in zip(("train", "val"), split_views(views, cfg.val_fraction)[:2], strict=True):
-        idx = np.random.default_rng(0).choice(len(vs), min(a.views, len(vs)), replace=False)
-        batches[split] = [
-            Batcher(vs, cfg, 12345).batch(idx[i : i + 32]) for i in range(0, len(idx), 32)
-        ]
+    splits = split_views(views, cfg.val_fraction)[:2]
+    cache: dict[str, dict] = {}
+
+    def batches_in(yaw: str) -> dict:
+        """The same batches (views, query points, input draws) for every checkpoint and stage,
+        in the checkpoint's canonical frame (``ModelConfig.canonical_yaw``)."""
+        if yaw not in cache:
+            cache[yaw] = {}
+            for split, vs in zip(("train", "val"), splits, strict=True):
+                vs = vs.subset(np.arange(len(vs)))  # a copy to turn
+                reframe_views(vs, yaw)
+                idx = np.random.default_rng(0).choice(len(vs), min(a.views, len(vs)), replace=False)
+                cache[yaw][split] = [
+                    Batcher(vs, cfg, 12345).batch(idx[i : i + 32]) for i in range(0, len(idx), 32)
+                ]
+        return cache[yaw]
+
     for path in a.checkpoints:
         model, _ = load_checkpoint(path)
         model.eval()
+        batches = batches_in(model.cfg.canonical_yaw)
         out: dict = {"checkpoint": path, "data": a.data, "shapes": len(views.manifest["shapes"])}
         for split, bs in batches.items():
             for name in ("vae", "diffusion"):

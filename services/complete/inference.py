@@ -5,7 +5,9 @@ the camera pose, the table plane) ``Completer.complete`` does, per item:
 
 1. **Canonicalise** exactly as the training data: the table frame (z along the plane's normal,
    z = 0 on the plane), then ``data.canonical_from_observation`` (origin at the visible points'
-   footprint centroid, camera on the canonical -x axis). Metric, the category's fixed cube.
+   footprint centroid, camera on the canonical -x axis, or with the checkpoint's
+   ``canonical_yaw`` "principal" x along the visible points' longest horizontal extent).
+   Metric, the category's fixed cube.
 2. **Hypotheses**: ``num_hypotheses`` latents by few-step DDIM of the latent diffusion stage,
    conditioned on ``cond_points`` observed points; the hypotheses of *all* items go through the
    denoiser, the VAE decoder and the scoring in one batch. Each item's start noise comes from its
