@@ -91,9 +91,10 @@ class ModelConfig:
     diff_prediction: str = "x0"
     # how the observation's canonical frame is turned about z (``data.CANONICAL_YAWS``): "camera"
     # (the camera on -x; every checkpoint before session 29) or "principal" (x along the visible
-    # points' longest horizontal extent, the camera on the -y side). The stage-1 and VAE stages
-    # see shapes at every turn, so only the diffusion stage (its latents and conditioning) and
-    # inference depend on it
+    # points' longest horizontal extent, the camera on the -y side). Every stage trains in it
+    # (the trainer turns the views), and --reset-diffusion may change it: stage-1 and VAE stages
+    # trained in the camera frame saw shapes at every turn and still read the turned shapes, less
+    # well (hammer's VAE path: 1.04 -> 1.26 mm SDF L1 on unseen views, tools/complete_gap.py)
     canonical_yaw: str = "camera"
 
     def to_dict(self) -> dict:
