@@ -8,7 +8,10 @@ where the data pipeline puts it. ``partial_points``, ``sdf_points``, ``surface_p
 ``surface_normals`` and ``world_from_canonical`` are turned; the cube stays. It prints the
 fraction of views with more than 1% of their surface outside the cube afterwards. Used to ask
 whether a handle-aligned frame lowers the hammer SDF stage's floor
-(``benchmarks/results/hammer_s22/README.md``); the service does not use such a frame.
+(``benchmarks/results/hammer_s22/README.md``). Kept as the record of that run. Since session 29
+the service has such a frame, built on the fly (``data.principal_yaw``;
+``ModelConfig.canonical_yaw`` "principal"). Its sign keeps the camera on the -y side instead,
+and the trainer turns the views it loads, so no turned copy of a dataset is needed.
 """
 
 from __future__ import annotations
