@@ -56,7 +56,9 @@ CHAMFER_BOUND_MM: dict[str, float] = {
     # 20's checkpoint 45.2, 45.5, 28.4; session 3's 34.8) on a view the partial cloud covers
     # badly (25.3 mm), a hammer standing on end. This one view got worse while the executor
     # scenes got better (30 normal scenes 4.78 -> 4.00 mm, F@5 0.755 -> 0.811; picks 27 = 27 of
-    # 30; benchmarks/results/hammer_s26/README.md), as it did with session 3's checkpoint
+    # 30; benchmarks/results/hammer_s26/README.md), as it did with session 3's checkpoint.
+    # Session 30's (a VAE and diffusion stage in the principal frame on session 20's SDF
+    # stage): 54.6 mm at seed 0
     "hammer": 65.0,
 }
 UNMEASURED_FACTOR = 1.5
