@@ -181,6 +181,50 @@ def test_plan_does_not_depend_on_the_machines_speed(world, monkeypatch):
     assert next_fast == next_slow
 
 
+def test_rrtconnect_gives_up_after_checks_not_seconds(world):
+    """RRTConnect's limit counts validity checks, not seconds: with every check 20 ms slower (a
+    loaded machine) the same seed finds the same path with the same checks, and a query that
+    runs out of checks gives up after the same number of them, however long they took (with
+    session 30's 1.5 s of wall clock it found this path, since OMPL reads its clock only between
+    iterations, and it never gave up on the second query)."""
+    import services.executor.planner as planner
+
+    panda = world.panda
+    wall = world.add("box", (0.2, 0.04, 0.4), (0.5, 0.0))  # blocks the straight joint path
+    world.settle()
+    goal = panda.ik(top_down(0.55, 0.2, 0.12, 0.3), rng=np.random.default_rng(1))
+    assert goal is not None
+    start = panda.arm_q()
+
+    def run(delay: float, params: PlannerParams):
+        checker = CollisionChecker(panda, [world.table, wall], 0.04)
+        if delay:
+            fast = checker.is_valid
+
+            def slow(q):
+                time.sleep(delay)
+                return fast(q)
+
+            checker.is_valid = slow
+        t0 = time.perf_counter()
+        with probe(panda):
+            path = planner._ompl_plan(panda, checker, start, goal, 7, params)
+        return path, checker.checks, time.perf_counter() - t0
+
+    default = PlannerParams()
+    path_fast, checks_fast, _ = run(0.0, default)
+    path_slow, checks_slow, seconds_slow = run(0.02, default)
+    assert path_fast is not None and path_slow is not None
+    assert checks_slow == checks_fast and seconds_slow > 1.5  # past session 30's 1.5 s
+    assert np.array_equal(np.asarray(path_fast), np.asarray(path_slow))
+
+    few = PlannerParams(check_limit=20)  # fewer than this query needs
+    none_fast, gave_up_fast, _ = run(0.0, few)
+    none_slow, gave_up_slow, _ = run(0.02, few)
+    assert none_fast is None and none_slow is None
+    assert gave_up_fast == gave_up_slow >= 20
+
+
 def test_grasp_through_table_is_no_plan_and_moves_nothing(world):
     panda, rng = world.panda, np.random.default_rng(2)
     box = world.add("box", (0.05, 0.05, 0.05), (0.5, 0.0))

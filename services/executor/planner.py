@@ -6,12 +6,13 @@ restored bit-exactly after every query batch, and no simulation step happens in 
 planning never disturbs the world.
 
 Planning: OMPL RRTConnect (ompl 2.0.1, nanobind bindings) in the 7-D joint box, a plain Python
-validity checker, a wall-clock time limit, a fixed number of random shortcut tries, then linear
-interpolation to a maximum joint step. OMPL's global seed is re-drawn from the injected numpy RNG
-before each query, which makes plans reproducible for a seed (OMPL logs an error about re-seeding,
-silenced here; the sequence is still deterministic, measured). RRTConnect stops at its first
-solution, so its time limit only decides when to give up; the shortcutting is bounded by a count,
-not a clock, so a loaded machine plans the same path (and leaves the RNG in the same state) as an
+validity checker, a limit on validity checks (with a wall-clock backstop), a fixed number of
+random shortcut tries, then linear interpolation to a maximum joint step. OMPL's global seed is
+re-drawn from the injected numpy RNG before each query, which makes plans reproducible for a seed
+(OMPL logs an error about re-seeding, silenced here; the sequence is still deterministic,
+measured). RRTConnect stops at its first solution, so its limit only decides when to give up.
+Both the give-up and the shortcutting are bounded by counts, not a clock, so a loaded machine
+plans the same paths, gives up on the same queries and leaves the RNG in the same state as an
 idle one.
 """
 
@@ -34,7 +35,12 @@ class PlannerParams:
     """Motion-planning settings (SI units).
 
     Attributes:
-        time_limit: RRTConnect wall-clock limit per query, s.
+        check_limit: RRTConnect gives up after this many validity checks in one query. A count:
+            the AMD host of session 31 ran 3,500-3,700 checks/s in normal clutter when idle
+            and 300/s beside a 2-thread training run, so session 30's 1.5 s of wall clock gave
+            up after ~5,400 checks on the one and ~450 on the other. 5,000 is ~1.4 s idle; a
+            solved query in the tests' walled scene takes 75-190.
+        time_limit: wall-clock backstop per RRTConnect query, s (only a hang should reach it).
         shortcut_tries: random shortcut attempts after RRTConnect (0 skips them). A count, not a
             time budget: until session 28 it was 0.1 s of wall clock, so the path, and every draw
             from the RNG after it, depended on the machine's load.
@@ -49,7 +55,8 @@ class PlannerParams:
         joint_margin: configurations closer than this to a joint limit are invalid, rad.
     """
 
-    time_limit: float = 1.5
+    check_limit: int = 5000
+    time_limit: float = 20.0
     shortcut_tries: int = 50
     margin: float = 0.005
     self_margin: float = 0.002
@@ -297,9 +304,14 @@ def _ompl_plan(
         goal[i] = float(goal_q[i])
     ss.setStartAndGoalStates(start, goal)
     ss.setPlanner(og.RRTConnect(ss.getSpaceInformation()))
+    spent, deadline = checker.checks, time.perf_counter() + params.time_limit
+
+    def give_up() -> bool:
+        return checker.checks - spent >= params.check_limit or time.perf_counter() > deadline
+
     ou.setLogLevel(ou.LOG_WARN)
     try:
-        solved = ss.solve(params.time_limit)
+        solved = ss.solve(ob.PlannerTerminationCondition(give_up))
     finally:
         ou.setLogLevel(level)
     if not solved or not ss.haveExactSolutionPath():
