@@ -112,14 +112,28 @@ def main(argv: list[str] | None = None) -> int:
     handle = start(config, block_until_ready=True)
     channel = grpc.insecure_channel(handle.address, options=channel_options(64 << 20))
     stub = executor_pb2_grpc.ExecutorServiceStub(channel)
-    rows = []
+    rows, skipped = [], []
     dt = 1 / 240
     try:
         total = len(CATEGORIES) * args.trials_per_category
         for ci, category in enumerate(CATEGORIES):
-            for k in range(args.trials_per_category):
+            # seeds args.seed + 1000 ci + k, k = 0, 1, ... until trials_per_category trials ran or
+            # 3x as many seeds were tried; a seed without a placement at this clutter level
+            # (FAILED_PRECONDITION from Reset, e.g. no normal-clutter view of the target) is
+            # skipped and listed, as bench complete does
+            done, k = 0, -1
+            while done < args.trials_per_category and k < 3 * args.trials_per_category:
+                k += 1
                 seed = args.seed + 1000 * ci + k
-                row = run_trial(stub, category, seed, args.clutter)
+                try:
+                    row = run_trial(stub, category, seed, args.clutter)
+                except grpc.RpcError as e:
+                    if e.code() != grpc.StatusCode.FAILED_PRECONDITION:
+                        raise
+                    skipped.append({"category": category, "seed": seed, "reason": e.details()})
+                    print(f"{category} seed {seed}: skipped ({e.details()})", flush=True)
+                    continue
+                done += 1
                 rows.append(row)
                 print(
                     f"[{len(rows)}/{total}] {category} seed {seed}: {row['outcome']} "
@@ -162,6 +176,7 @@ def main(argv: list[str] | None = None) -> int:
         "oracle_s": percentiles([r["oracle_s"] for r in rows]),
         "sim_steps_per_s_p50": percentiles(steps_per_s)["p50"],
         "physics": physics,
+        "skipped_scenes": skipped,
         "trials": rows,
     }
     table = md_table(
