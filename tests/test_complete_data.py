@@ -103,6 +103,7 @@ def test_arrays_as_documented(dataset):
             "occlusion_kind": ((VIEWS,), np.int8),
             "pose_kind": ((VIEWS,), np.int8),
             "pose_cluster": ((VIEWS,), np.int16),
+            "shadow_points": ((VIEWS, 512, 3), np.float32),
             "intrinsics": ((3, 3), np.float32),
             "cube": ((4,), np.float32),
         }
@@ -467,3 +468,109 @@ def test_principal_yaw_checkpoint_trains_and_completes_in_its_frame(dataset, tmp
     item = Completer(model, meta)._prepare(Observation(pts_w, a["world_from_camera"][0]))
     want = D.canonical_from_observation(pts_w, a["world_from_camera"][0][:3, 3], "principal")
     np.testing.assert_allclose(item.world_from_canonical, want, atol=1e-9)
+
+
+def _shadow_camera(cfg: D.DataConfig) -> tuple[np.ndarray, np.ndarray]:
+    """A camera 0.7 m from the origin at 40 degrees elevation, on the -x side, looking at it."""
+    el = np.radians(40.0)
+    eye = 0.7 * np.array([-np.cos(el), 0.0, np.sin(el)])
+    return eye, D._look_at(eye, np.zeros(3))
+
+
+def test_shadow_points_lie_in_what_the_camera_did_not_see():
+    """An empty table casts no shadow; a box on it casts one behind it (away from the camera),
+    and its points are neither in front of the box nor below the table."""
+    from scgrasp.geometry import observed_free, pool_depth
+    from scgrasp.types import CameraIntrinsics
+
+    cfg = D.DataConfig()
+    cube = D.Cube.for_category("hammer")
+    eye, w_c = _shadow_camera(cfg)
+    k = CameraIntrinsics()
+    rng = np.random.default_rng(0)
+    table = pool_depth(D.scene_depth(cfg, eye, w_c, [], rng), D.SHADOW_POOL)
+    assert D.shadow_points(table, k, w_c, cube, 256, rng) is None
+    box = trimesh.creation.box(extents=[0.06, 0.06, 0.12])
+    box.apply_translation([0.0, 0.0, 0.06])
+    depth = pool_depth(D.scene_depth(cfg, eye, w_c, [box], rng), D.SHADOW_POOL)
+    pts = D.shadow_points(depth, k, w_c, cube, 256, rng)
+    assert pts.shape == (256, 3) and pts.dtype == np.float32
+    cell = 2 * cube.half / D.SHADOW_GRID  # the points are jittered within their cells
+    assert pts[:, 2].min() > -cell / 2 and pts[:, 0].min() > -0.03 - cell
+    assert np.median(pts[:, 0]) > 0.03  # most of the boundary is the shadow behind the box
+    assert observed_free(pts, depth, k, w_c, D.SHADOW_MARGIN_M).mean() < 0.2  # cells jittered
+
+
+def test_shadow_points_leave_every_other_array_as_it_was():
+    """``shadow_rng`` draws only the shadow: the view's other arrays are those without it."""
+    cfg = D.DataConfig(sdf_samples=SDF, partial_points=PARTIAL, drops=12)
+    cube = D.Cube.for_category("hammer")
+    shape = D.shape_source("hammer", None, "train")(3, np.random.default_rng([0, 3, 0]))
+    a, _ = D.build_shape(shape, 2, cfg, cube, np.random.default_rng(1))
+    b, _ = D.build_shape(shape, 2, cfg, cube, np.random.default_rng(1), np.random.default_rng(2))
+    assert "shadow_points" not in a and b["shadow_points"].shape == (2, cfg.shadow_points, 3)
+    for key, value in a.items():
+        np.testing.assert_array_equal(b[key], value, err_msg=key)
+
+
+def test_shadow_tokens_train_warm_and_complete_with_and_without_depth(dataset, tmp_path):
+    """--reset-diffusion --warm-start with cond_shadow keeps every old diffusion tensor, adds
+    the shadow encoder, trains on the stored shadow points; the completer reads the shadow from
+    the scene depth, and an observation without depth gets the "no shadow" token (= NaN rows)."""
+    from scgrasp.types import CameraIntrinsics
+    from services.complete.inference import Completer, Observation
+
+    out, _ = dataset
+    assert D.load_views(out).arrays["shadow_points"].shape[1:] == (512, 3)
+    Trainer(_tiny_train_config(out, tmp_path, max_steps=4, model=_tiny_model_cfg())).run()
+    before, _ = load_checkpoint(tmp_path / "box.pt")
+    cfg = _tiny_train_config(
+        out,
+        tmp_path,
+        max_steps=4,
+        stage="diffusion",
+        reset_diffusion=True,
+        warm_start=True,
+        model={"cond_shadow": 128},
+        lr=0.0,
+    )
+    Trainer(cfg).run()
+    model, meta = load_checkpoint(tmp_path / "box.pt")
+    assert model.cfg.cond_shadow == 128
+    assert meta["diffusion_warm_start"] and all(
+        k.startswith(("shadow.", "shadow_")) for k in meta["diffusion_warm_start"]
+    )
+    b, a = before.diffusion.state_dict(), model.diffusion.state_dict()
+    for key in b:
+        if not key.startswith("latent_"):  # the standardisation is recomputed on the latents
+            torch.testing.assert_close(a[key], b[key], msg=key)  # lr 0: as warm-started
+    d = model.diffusion
+    part = torch.rand(2, 64, 3) * 2 - 1
+    sh = torch.rand(2, 128, 3) * 2 - 1
+    nan = sh.clone()
+    nan[1] = torch.nan
+    with torch.no_grad():
+        none, some, mixed = d.condition(part), d.condition(part, sh), d.condition(part, nan)
+    assert none.shape == some.shape and not torch.allclose(none, some)
+    torch.testing.assert_close(mixed[0], some[0])
+    torch.testing.assert_close(mixed[1], none[1])
+
+    ecfg = D.DataConfig()
+    eye, w_c = _shadow_camera(ecfg)
+    box = trimesh.creation.box(extents=[0.1, 0.08, 0.06])
+    box.apply_translation([0.0, 0.0, 0.03])
+    depth = D.scene_depth(ecfg, eye, w_c, [box], np.random.default_rng(0))
+    from scgrasp.geometry import pool_depth
+
+    pts = box.sample(400, seed=1)
+    pts = pts[pts @ (eye / np.linalg.norm(eye)) > 0.02]  # roughly the faces the camera sees
+    completer = Completer(model, meta)
+    with_depth = completer._prepare(
+        Observation(pts, w_c, depth=pool_depth(depth, 4), intrinsics=CameraIntrinsics())
+    )
+    without = completer._prepare(Observation(pts, w_c))
+    assert np.isfinite(with_depth.shadow).all() and np.isnan(without.shadow).all()
+    res = completer.complete(
+        [Observation(pts, w_c, depth=pool_depth(depth, 4), intrinsics=CameraIntrinsics())]
+    )
+    assert len(res) == 1

@@ -146,6 +146,8 @@ class DataConfig:
     near_sigmas: tuple[float, float] = (0.005, 0.02)
     surface_points: int = 2048
     sign_rays: int = 3
+    # the scene's shadow (``shadow_points``): points per view (0 = none stored)
+    shadow_points: int = 512
 
     def to_dict(self) -> dict:
         """JSON-ready dict (tuples become lists)."""
@@ -264,6 +266,91 @@ def canonical_from_observation(
         cam = _transform(inv, np.asarray(camera_position_world, dtype=float)[None])[0]
         m = m @ principal_yaw(p, cam)
     return m
+
+
+#: The scene's shadow (``shadow_points``): cells per cube edge, the margin (m) by which a cell must
+#: lie in front of its pixel's depth to count as seen empty, the height (m) under which an observed
+#: point is taken to be the table, and the depth pooling the training views use (the
+#: orchestrator's ``free_space_pool``). Checkpoints trained with shadow tokens expect these.
+SHADOW_GRID = 32
+SHADOW_MARGIN_M = 0.005
+TABLE_SNAP_M = 0.01
+SHADOW_POOL = 4
+
+
+def snap_table_depth(
+    depth: np.ndarray, intrinsics, frame_from_camera: np.ndarray, snap: float = TABLE_SNAP_M
+) -> np.ndarray:
+    """A copy of a (H', W') z-depth image (any downsampling of ``intrinsics``' image, NaN =
+    unknown) in which every pixel whose observed point lies less than ``snap`` above the table
+    (z = 0 of the frame ``frame_from_camera`` maps the camera into, +z up) gets the table's exact
+    depth along its centre ray: the table's depth noise would otherwise leave a layer of cells
+    above it that the camera did not see empty."""
+    k = intrinsics
+    hp, wp = depth.shape
+    uu, vv = np.meshgrid(
+        (np.arange(wp) + 0.5) * (k.width / wp), (np.arange(hp) + 0.5) * (k.height / hp)
+    )
+    dirs = np.stack([(uu - k.cx) / k.fx, (vv - k.cy) / k.fy, np.ones_like(uu)], -1)
+    oz = float(frame_from_camera[2, 3])
+    dz = dirs @ frame_from_camera[2, :3]  # height change per metre of z-depth
+    out = np.array(depth, dtype=np.float32)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        on_table = np.isfinite(out) & (dz < 0) & (oz + out * dz < snap)
+        out[on_table] = (-oz / dz)[on_table]
+    return out
+
+
+def shadow_points(
+    depth: np.ndarray,
+    intrinsics,
+    frame_from_camera: np.ndarray,
+    cube: Cube,
+    count: int,
+    rng: np.random.Generator,
+) -> np.ndarray | None:
+    """(count, 3) float32 points, in the frame of ``frame_from_camera`` (a canonical frame: table
+    z = 0, origin on the object's footprint), on the boundary of the space the camera did *not*
+    see empty: where the hidden part of the object may be. None if there is no such boundary.
+    Cells outside the camera's view, or on pixels without a depth, are neither (the frustum's
+    sides, and the sky beyond the table at a low elevation, carry no information).
+
+    Cells of a ``SHADOW_GRID``^3 grid of ``cube`` (cell centres inside the upright cylinder of
+    radius 0.9 ``cube.half`` about the frame's z axis, above the table: a region a turn about z
+    keeps) are seen empty when they lie in front of their pixel's depth (``snap_table_depth``
+    first) by more than ``SHADOW_MARGIN_M``; the others that have a seen-empty 6-neighbour form
+    the boundary: the observed surface and the sides of the shadows that the object and its
+    occluders cast. ``count`` of them are drawn (with replacement when fewer), each jittered
+    uniformly within its cell, so the grid's orientation leaves no trace.
+    """
+    from scgrasp.geometry import observed_free, pixels_of
+
+    g = SHADOW_GRID
+    step = 2 * cube.half / g
+    ax = cube.lo[:, None] + (np.arange(g) + 0.5) * step  # (3, G)
+    c = np.stack(np.meshgrid(ax[0], ax[1], ax[2], indexing="ij"), -1).reshape(-1, 3)
+    region = ((c[:, 0] ** 2 + c[:, 1] ** 2 <= (0.9 * cube.half) ** 2) & (c[:, 2] > 0)).reshape(
+        g, g, g
+    )
+    d = snap_table_depth(depth, intrinsics, frame_from_camera)
+    free = observed_free(c, d, intrinsics, frame_from_camera, SHADOW_MARGIN_M).reshape(g, g, g)
+    row, col, _, inside = pixels_of(c, intrinsics, frame_from_camera, d.shape)
+    seen = np.zeros(len(c), dtype=bool)
+    seen[inside] = np.isfinite(d[row[inside], col[inside]])
+    in_view = seen.reshape(g, g, g)
+    unknown = region & in_view & ~free
+    fp = np.pad(free, 1, constant_values=False)
+    near_free = np.zeros_like(free)
+    for a in range(3):
+        for s in (0, 2):
+            sl = [slice(1, -1)] * 3
+            sl[a] = slice(s, s + g)
+            near_free |= fp[tuple(sl)]
+    pts = c[(unknown & near_free).reshape(-1)]
+    if len(pts) == 0:
+        return None
+    sel = rng.choice(len(pts), size=count, replace=len(pts) < count)
+    return (pts[sel] + rng.uniform(-0.5, 0.5, (count, 3)) * step).astype(np.float32)
 
 
 def sample_surface(
@@ -516,6 +603,7 @@ class View:
     pose_kind: int
     pose_cluster: int
     outside_cube_fraction: float
+    shadow_points: np.ndarray | None = None
     seconds: float = 0.0
     extras: dict = field(default_factory=dict)
 
@@ -539,6 +627,35 @@ def _cast(scene, origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.n
     rays = np.concatenate([np.broadcast_to(origin, dirs.shape), dirs], 1).astype(np.float32)
     out = scene.cast_rays(o3d.core.Tensor(rays))
     return out["t_hit"].numpy().astype(np.float64), out["primitive_normals"].numpy()
+
+
+def scene_depth(
+    cfg: DataConfig,
+    eye: np.ndarray,
+    world_from_camera: np.ndarray,
+    meshes: list[trimesh.Trimesh],
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """(H, W) float32 z-depth of the whole image of a camera at ``eye``: ``meshes`` (world frame)
+    on the table plane z = 0, with the axial depth noise of ``cfg`` (no incidence term) and its
+    random dropout (NaN); NaN where a ray meets nothing."""
+    gu, gv = np.meshgrid(np.arange(cfg.width), np.arange(cfg.height))
+    dirs_c = np.stack(
+        [(gu + 0.5 - cfg.cx) / cfg.fx, (gv + 0.5 - cfg.cy) / cfg.fy, np.ones(gu.shape)], -1
+    ).reshape(-1, 3)
+    dirs_w = dirs_c @ world_from_camera[:3, :3].T
+    t, _ = _cast(_o3d_scene(meshes), eye, dirs_w)  # z-depth: dirs_c z = 1
+    with np.errstate(divide="ignore"):
+        t_table = np.where(dirs_w[:, 2] < 0, -eye[2] / dirs_w[:, 2], np.inf)
+    d = np.minimum(t, t_table)
+    d = (
+        d
+        + rng.normal(size=d.shape)
+        * (cfg.depth_sigma_07 / 0.7**2)
+        * np.where(np.isfinite(d), d, 0.0) ** 2
+    )
+    d[~np.isfinite(d) | (rng.random(d.shape) < cfg.random_dropout)] = np.nan
+    return d.reshape(gu.shape).astype(np.float32)
 
 
 def _occluder(
@@ -578,9 +695,18 @@ def _occluder(
 
 
 def simulate_view(
-    shape: Shape, poses: RestingPoses, cfg: DataConfig, cube: Cube, rng: np.random.Generator
+    shape: Shape,
+    poses: RestingPoses,
+    cfg: DataConfig,
+    cube: Cube,
+    rng: np.random.Generator,
+    shadow_rng: np.random.Generator | None = None,
 ) -> View:
-    """One posed, observed, occluded and sampled view of ``shape`` (see the module docstring)."""
+    """One posed, observed, occluded and sampled view of ``shape`` (see the module docstring).
+
+    With ``shadow_rng`` (and ``cfg.shadow_points`` > 0) the view also gets ``shadow_points`` from
+    the whole scene's depth image (``scene_depth``); ``shadow_rng`` draws only those, so ``rng``'s
+    stream, and every other array, is the same with or without them."""
     t0 = time.perf_counter()
     mesh = shape.mesh
     # ---- pose
@@ -641,7 +767,7 @@ def simulate_view(
         idx = np.flatnonzero(hit)
         keep = np.ones(n_obj, dtype=bool)
         # ---- occlusion
-        occ_kind = 0
+        occ_kind, occ_mesh, cut = 0, None, None
         if rng.random() < cfg.occlusion_prob:
             target_removed = rng.uniform(0.0, cfg.max_removed)
             kind = (
@@ -653,10 +779,12 @@ def simulate_view(
                 proj = gu.reshape(-1)[idx] * np.cos(theta) + gv.reshape(-1)[idx] * np.sin(theta)
                 n_cut = int(np.rint(target_removed * n_obj))
                 if n_cut > 0:
-                    keep[np.argsort(proj)[n_obj - n_cut :]] = False
+                    order = np.argsort(proj)
+                    keep[order[n_obj - n_cut :]] = False
+                    cut = (theta, float(proj[order[n_obj - n_cut]]))
                 occ_kind = kind
             else:
-                best, best_err = None, np.inf
+                best, best_err, best_mesh = None, np.inf, None
                 hit_w = eye + dirs_w[idx] * t_hit[idx, None]
                 for _ in range(cfg.occluder_tries):
                     aim = hit_w[int(rng.integers(n_obj))]
@@ -666,9 +794,9 @@ def simulate_view(
                     removed = 1 - k.mean()
                     err = abs(removed - target_removed)
                     if removed <= cfg.max_removed + 0.05 and err < best_err:
-                        best, best_err = k, err
+                        best, best_err, best_mesh = k, err, occ
                 if best is not None:
-                    keep, occ_kind = best, kind
+                    keep, occ_kind, occ_mesh = best, kind, best_mesh
         visible_fraction = float(keep.mean())
         # ---- sensor model
         mask = np.zeros(gu.size, dtype=bool)
@@ -718,6 +846,26 @@ def simulate_view(
         .numpy()
     )
     outside = cube.outside_fraction(surf)
+    shadow = None
+    if shadow_rng is not None and cfg.shadow_points > 0:
+        from scgrasp.geometry import pool_depth
+        from scgrasp.types import CameraIntrinsics
+
+        full = scene_depth(cfg, eye, w_c, [placed] + ([occ_mesh] if occ_mesh else []), shadow_rng)
+        roi = full[v0:v1, u0:u1].reshape(-1)
+        roi[final] = z_noisy  # the object's pixels as the partial cloud saw them
+        roi[mask & ~final] = np.nan  # sensor dropouts
+        if cut is not None:  # the image cut stands for a wall just in front of the object
+            theta, thr = cut
+            wall = gu.reshape(-1) * np.cos(theta) + gv.reshape(-1) * np.sin(theta) >= thr
+            front = t_hit[idx[~keep]].min() - shadow_rng.uniform(0.01, 0.06)
+            roi[wall] = np.fmin(roi[wall], front)
+        full[v0:v1, u0:u1] = roi.reshape(v1 - v0, u1 - u0)
+        k = CameraIntrinsics(cfg.width, cfg.height, cfg.fx, cfg.fy, cfg.cx, cfg.cy)
+        pts = shadow_points(
+            pool_depth(full, SHADOW_POOL), k, can_w @ w_c, cube, cfg.shadow_points, shadow_rng
+        )
+        shadow = np.full((cfg.shadow_points, 3), np.nan, dtype=np.float32) if pts is None else pts
     return View(
         partial_points=partial[sel].astype(np.float32),
         partial_count=n_p,
@@ -733,6 +881,7 @@ def simulate_view(
         pose_kind=pose_kind,
         pose_cluster=cluster,
         outside_cube_fraction=outside,
+        shadow_points=shadow,
         seconds=time.perf_counter() - t0,
     )
 
@@ -758,13 +907,19 @@ def held_out_view(
 
 
 def build_shape(
-    shape: Shape, views: int, cfg: DataConfig, cube: Cube, rng: np.random.Generator
+    shape: Shape,
+    views: int,
+    cfg: DataConfig,
+    cube: Cube,
+    rng: np.random.Generator,
+    shadow_rng: np.random.Generator | None = None,
 ) -> tuple[dict[str, np.ndarray], dict]:
-    """All views of one shape as the ``.npz`` arrays (see README.md) plus a summary dict."""
+    """All views of one shape as the ``.npz`` arrays (see README.md) plus a summary dict
+    (``shadow_points`` only with ``shadow_rng``, see ``simulate_view``)."""
     t0 = time.perf_counter()
     poses = resting_poses(shape.mesh, cfg.drops, rng, cfg.cluster_angle_deg)
     t_pose = time.perf_counter() - t0
-    vs = [simulate_view(shape, poses, cfg, cube, rng) for _ in range(views)]
+    vs = [simulate_view(shape, poses, cfg, cube, rng, shadow_rng) for _ in range(views)]
     arrays = {
         "partial_points": np.stack([v.partial_points for v in vs]),
         "partial_count": np.array([v.partial_count for v in vs], dtype=np.int32),
@@ -786,6 +941,8 @@ def build_shape(
         "mesh_vertices": np.asarray(shape.mesh.vertices, dtype=np.float32),
         "mesh_faces": np.asarray(shape.mesh.faces, dtype=np.int32),
     }
+    if all(v.shadow_points is not None for v in vs):
+        arrays["shadow_points"] = np.stack([v.shadow_points for v in vs])
     summary = {
         "name": shape.name,
         "source": shape.source,
@@ -806,7 +963,14 @@ def _shape_job(args: tuple) -> tuple[int, dict]:
     cube = Cube.for_category(category, cube_half)
     src = shape_source(category, objects_dir, split)
     shape = src(index, np.random.default_rng([seed, index, 0]))
-    arrays, summary = build_shape(shape, views, cfg, cube, np.random.default_rng([seed, index, 1]))
+    arrays, summary = build_shape(
+        shape,
+        views,
+        cfg,
+        cube,
+        np.random.default_rng([seed, index, 1]),
+        np.random.default_rng([seed, index, 2]),
+    )
     fname = f"{index:05d}.npz"
     np.savez_compressed(Path(out) / fname, **arrays)
     summary["file"] = fname
@@ -906,6 +1070,7 @@ def build_dataset(
         "seeds": {
             "shape_rng": "default_rng([seed, index, 0])",
             "view_rng": "default_rng([seed, index, 1])",
+            "shadow_rng": "default_rng([seed, index, 2])",
         },
         "cube": {"half": cube.half, "center": list(cube.center)},
         "settings": cfg.to_dict(),
@@ -978,6 +1143,8 @@ ARRAY_KEYS_PER_VIEW = (
     "occlusion_kind",
     "pose_kind",
 )
+#: per-view arrays ``load_views`` also reads when every shape file has them
+OPTIONAL_KEYS_PER_VIEW = ("shadow_points",)
 
 
 @dataclass
@@ -1002,10 +1169,11 @@ class ViewSet:
 
 
 def load_views(folder: str | Path, keys: tuple[str, ...] = ARRAY_KEYS_PER_VIEW) -> ViewSet:
-    """Read every shape file listed in ``folder/manifest.json`` (missing files are skipped)."""
+    """Read every shape file listed in ``folder/manifest.json`` (missing files are skipped),
+    with the ``OPTIONAL_KEYS_PER_VIEW`` that every file has."""
     folder = Path(folder)
     manifest = json.loads((folder / "manifest.json").read_text())
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in keys}
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in (*keys, *OPTIONAL_KEYS_PER_VIEW)}
     sidx = []
     for i, s in enumerate(manifest["shapes"]):
         f = folder / s["file"]
@@ -1013,10 +1181,12 @@ def load_views(folder: str | Path, keys: tuple[str, ...] = ARRAY_KEYS_PER_VIEW) 
             log.warning("missing %s", f)
             continue
         with np.load(f) as z:
-            for k in keys:
-                parts[k].append(z[k])
+            for k in parts:
+                if k in z:
+                    parts[k].append(z[k])
             sidx.append(np.full(len(z["partial_count"]), i))
-    return ViewSet({k: np.concatenate(v) for k, v in parts.items()}, np.concatenate(sidx), manifest)
+    arrays = {k: np.concatenate(v) for k, v in parts.items() if v and len(v) == len(sidx)}
+    return ViewSet(arrays, np.concatenate(sidx), manifest)
 
 
 def reframe_views(views: ViewSet, yaw: str) -> None:
@@ -1033,7 +1203,13 @@ def reframe_views(views: ViewSet, yaw: str) -> None:
         cam = _transform(np.linalg.inv(w_can), a["world_from_camera"][v][None, :3, 3])[0]
         r = principal_yaw(a["partial_points"][v], cam)
         rot = r[:3, :3].astype(a["partial_points"].dtype)
-        for k in ("partial_points", "sdf_points", "surface_points", "surface_normals"):
+        for k in (
+            "partial_points",
+            "sdf_points",
+            "surface_points",
+            "surface_normals",
+            "shadow_points",
+        ):
             if k in a:
                 a[k][v] = a[k][v] @ rot  # p_principal = rot^T p, as rows
         a["world_from_canonical"][v] = w_can @ r

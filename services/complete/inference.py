@@ -70,7 +70,7 @@ from scipy.spatial import cKDTree
 from scgrasp.geometry import observed_free
 from scgrasp.types import CameraIntrinsics, Plane
 from services.complete.cuboid import CuboidConfig, CuboidFit, fit_cuboid
-from services.complete.data import canonical_from_observation, sample_surface
+from services.complete.data import Cube, canonical_from_observation, sample_surface, shadow_points
 from services.complete.model import CompletionModel, extract_surface
 
 log = logging.getLogger(__name__)
@@ -553,6 +553,8 @@ class _Item:
     n_surface: int = 0  # how many of ``queries`` are observed points
     seen_empty: list[np.ndarray] = field(default_factory=list)  # per hypothesis (M, 3) canonical
     rank_grids: list[torch.Tensor | None] = field(default_factory=list)  # per hypothesis (n,n,n)
+    # (cond_shadow, 3) canonical ``data.shadow_points`` for a cond_shadow model; NaN without them
+    shadow: np.ndarray | None = None
 
 
 class Completer:
@@ -602,7 +604,21 @@ class Completer:
         camera = transform(can_w, np.asarray(obs.camera_to_world, dtype=float)[None, :3, 3])[0]
         rng = np.random.default_rng([int(obs.seed) & 0xFFFFFFFF, 7])
         cond = subsample(partial, self.model.cfg.cond_points, rng)
-        return _Item(obs, hyps, w_can, partial, cond, camera, rng)
+        item = _Item(obs, hyps, w_can, partial, cond, camera, rng)
+        mc = self.model.cfg
+        if mc.cond_shadow > 0:
+            sh = None
+            if obs.depth is not None and obs.intrinsics is not None:
+                sh = shadow_points(
+                    np.asarray(obs.depth, dtype=np.float32),
+                    obs.intrinsics,
+                    can_w @ np.asarray(obs.camera_to_world, dtype=float),
+                    Cube(mc.cube_half, tuple(mc.cube_center)),
+                    mc.cond_shadow,
+                    np.random.default_rng([int(obs.seed) & 0xFFFFFFFF, 8]),
+                )
+            item.shadow = np.full((mc.cond_shadow, 3), np.nan) if sh is None else sh
+        return item
 
     def _hypotheses(
         self, items: list[_Item]
@@ -612,7 +628,12 @@ class Completer:
         m = self.model
         if self.mode == MODE_DIFFUSION:
             cond_pts = torch.as_tensor(np.stack([it.cond for it in items]), dtype=torch.float32)
-            tokens = m.diffusion.cond(m.normalise(cond_pts))
+            shadow = None
+            if m.cfg.cond_shadow > 0:
+                shadow = m.normalise(
+                    torch.as_tensor(np.stack([it.shadow for it in items]), dtype=torch.float32)
+                )
+            tokens = m.diffusion.condition(m.normalise(cond_pts), shadow)
             reps = torch.tensor([it.hyps for it in items])
             tokens = tokens.repeat_interleave(reps, 0)
             noise = torch.cat(

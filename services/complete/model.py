@@ -96,6 +96,10 @@ class ModelConfig:
     # trained in the camera frame saw shapes at every turn and still read the turned shapes, less
     # well (hammer's VAE path: 1.04 -> 1.26 mm SDF L1 on unseen views, tools/complete_gap.py)
     canonical_yaw: str = "camera"
+    # shadow points (``data.shadow_points``: the boundary of what the camera did not see empty)
+    # the denoiser also attends to, this many per item; 0 = none (every checkpoint before
+    # session 32). Items without a scene depth get a learned "no shadow" token instead
+    cond_shadow: int = 0
 
     def to_dict(self) -> dict:
         """JSON / weights_only-safe dict (tuples become lists)."""
@@ -573,6 +577,10 @@ class LatentDiffusion(nn.Module):
             raise ValueError(f"diff_prediction must be 'x0' or 'v', not {cfg.diff_prediction!r}")
         self.tok = cfg.latent_dim // nt
         self.cond = PartialEncoder(cfg)
+        if cfg.cond_shadow > 0:
+            self.shadow = PartialEncoder(cfg)
+            self.shadow_type = nn.Parameter(torch.zeros(1, 1, cfg.cond_dim))
+            self.shadow_null = nn.Parameter(torch.randn(1, 1, cfg.cond_dim) * 0.02)
         self.inp = nn.Linear(self.tok, w)
         self.pos = nn.Parameter(torch.randn(1, nt, w) * 0.02)
         self.temb = nn.Sequential(nn.Linear(w, w), nn.SiLU(), nn.Linear(w, w))
@@ -608,6 +616,21 @@ class LatentDiffusion(nn.Module):
             h = blk(h, te, cond, kv[i] if kv is not None else None)
         return self.out(self.norm(h)).reshape(b, -1)
 
+    def condition(self, partial: torch.Tensor, shadow: torch.Tensor | None = None) -> torch.Tensor:
+        """Condition tokens (B, T, cond_dim) of normalised partial clouds (B, N, 3) and, for a
+        ``cond_shadow`` model, normalised shadow points (B, S, 3): an item whose row holds a NaN,
+        or every item when ``shadow`` is None, gets the "no shadow" token in their place."""
+        tok = self.cond(partial)
+        if self.cfg.cond_shadow <= 0:
+            return tok
+        b, n_tok = partial.shape[0], min(self.cfg.cond_tokens, self.cfg.cond_shadow) + 1
+        null = self.shadow_null.expand(b, n_tok, -1)
+        if shadow is None:
+            return torch.cat([tok, null], 1)
+        present = torch.isfinite(shadow).all(-1).all(-1)
+        st = self.shadow(torch.where(present[:, None, None], shadow, 0.0)) + self.shadow_type
+        return torch.cat([tok, torch.where(present[:, None, None], st, null)], 1)
+
     def cross_kv(self, cond: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
         """Every block's cross-attention keys and values for condition tokens (B, T, D)."""
         return [blk.cross_kv(cond) for blk in self.blocks]
@@ -626,16 +649,18 @@ class LatentDiffusion(nn.Module):
         ab = self.alpha_bar[t][:, None]
         return ab.sqrt() * x_t - (1 - ab).sqrt() * out
 
-    def loss(self, z0: torch.Tensor, partial: torch.Tensor) -> torch.Tensor:
-        """MSE on the prediction target (x0 or v) for raw latents z0 (B, D) and normalised
-        partial clouds (B, N, 3)."""
+    def loss(
+        self, z0: torch.Tensor, partial: torch.Tensor, shadow: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """MSE on the prediction target (x0 or v) for raw latents z0 (B, D), normalised
+        partial clouds (B, N, 3) and shadow points (B, S, 3) (see ``condition``)."""
         x0 = (z0 - self.latent_mean) / self.latent_std
         t = torch.randint(0, self.cfg.timesteps, (x0.shape[0],), device=x0.device)
         ab = self.alpha_bar[t][:, None]
         eps = torch.randn_like(x0)
         x_t = ab.sqrt() * x0 + (1 - ab).sqrt() * eps
         target = x0 if self.cfg.diff_prediction == "x0" else ab.sqrt() * eps - (1 - ab).sqrt() * x0
-        return F.mse_loss(self(x_t, t, self.cond(partial)), target)
+        return F.mse_loss(self(x_t, t, self.condition(partial, shadow)), target)
 
     @torch.no_grad()
     def sample(
@@ -644,10 +669,12 @@ class LatentDiffusion(nn.Module):
         hypotheses: int,
         steps: int | None = None,
         generator: torch.Generator | None = None,
+        shadow: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """DDIM (eta 0) samples: (B, N, 3) partial -> (B, hypotheses, latent_dim) raw latents."""
+        """DDIM (eta 0) samples: (B, N, 3) partial (and (B, S, 3) shadow points, see
+        ``condition``) -> (B, hypotheses, latent_dim) raw latents."""
         b = partial.shape[0]
-        cond = self.cond(partial).repeat_interleave(hypotheses, 0)
+        cond = self.condition(partial, shadow).repeat_interleave(hypotheses, 0)
         x = torch.randn(
             b * hypotheses, self.cfg.latent_dim, generator=generator, device=partial.device
         )
@@ -656,8 +683,8 @@ class LatentDiffusion(nn.Module):
     @torch.no_grad()
     def ddim(self, cond: torch.Tensor, x: torch.Tensor, steps: int | None = None) -> torch.Tensor:
         """DDIM (eta 0) from given start noise: condition tokens (M, T, cond_dim) (one row per
-        sample, e.g. ``self.cond(partial)`` repeated per hypothesis) and noise x (M, latent_dim)
-        -> (M, latent_dim) raw latents. ``sample`` is this with fresh noise."""
+        sample, e.g. ``self.condition(partial)`` repeated per hypothesis) and noise x (M,
+        latent_dim) -> (M, latent_dim) raw latents. ``sample`` is this with fresh noise."""
         steps = steps or self.cfg.ddim_steps
         ts = torch.linspace(self.cfg.timesteps - 1, 0, steps).round().long().tolist()
         kv = self.cross_kv(cond)  # the condition's keys and values, once for all steps
@@ -707,17 +734,21 @@ class CompletionModel(nn.Module):
         hypotheses: int = 4,
         steps: int | None = None,
         generator: torch.Generator | None = None,
+        shadow: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Sample completions of partial clouds and rank them.
 
         Args:
             partial: (B, N, 3) metres, canonical frame (use ``cond_points`` points).
+            shadow: (B, S, 3) metres, canonical frame, ``data.shadow_points`` (a ``cond_shadow``
+                model; a row with a NaN, or None: none).
         Returns:
             planes (B, H, 3, C, R, R), global codes (B, H, G) and the score (B, H): mean |SDF|
             at the observed points in metres (lower is better), hypotheses sorted best first.
         """
         b = partial.shape[0]
-        z = self.diffusion.sample(self.normalise(partial), hypotheses, steps, generator)
+        sh = self.normalise(shadow) if shadow is not None else None
+        z = self.diffusion.sample(self.normalise(partial), hypotheses, steps, generator, sh)
         planes, g = self.vae.decode(z.flatten(0, 1))
         rep = partial.repeat_interleave(hypotheses, 0)
         score = self.sdf(planes, g, rep).abs().mean(-1).view(b, hypotheses)

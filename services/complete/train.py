@@ -65,6 +65,7 @@ DIFFUSION_FIELDS = {
     "ddim_steps",
     "diff_prediction",
     "canonical_yaw",
+    "cond_shadow",
 }
 # ModelConfig fields only the VAE stage (and so the diffusion stage on its latents) reads (what
 # --reset-vae may change, besides the diffusion fields)
@@ -108,6 +109,13 @@ class TrainConfig:
     # new VAE and diffusion stages (fresh weights, ``model``'s VAE and diffusion overrides) on an
     # existing checkpoint's SDF stage: its encoder, and its decoder as the VAE stage left it
     reset_vae: bool = False
+    # with reset_diffusion: start the new diffusion stage from the checkpoint's diffusion weights
+    # wherever the new one has a parameter of that name and shape (e.g. to add shadow tokens,
+    # ``cond_shadow``, to a trained denoiser); the rest starts fresh
+    warm_start: bool = False
+    # diffusion stage of a ``cond_shadow`` model: the fraction of items trained with the "no
+    # shadow" token instead of their shadow points (what an observation without depth gets)
+    shadow_dropout: float = 0.15
     chamfer_views: int = 8
     # VAE stage: encode every training view's complete cloud this many times up front (each a
     # fresh input_points subset with input_noise jitter, kept in float16) and draw the frozen
@@ -150,12 +158,15 @@ class Batcher:
         comp = self.complete(idx)
         part = self._pick(self.v["partial_points"], idx, c.input_points)
         t = torch.from_numpy
-        return {
+        out = {
             "complete": comp,
             "partial": t(part.astype(np.float32)),
             "query": t(q),
             "sdf": t(s),
         }
+        if "shadow_points" in self.v:  # (B, S, 3); a view without shadow has NaN rows
+            out["shadow"] = t(np.ascontiguousarray(self.v["shadow_points"][idx], dtype=np.float32))
+        return out
 
 
 def sdf_l1(pred: torch.Tensor, gt: torch.Tensor, clamp: float) -> torch.Tensor:
@@ -225,7 +236,23 @@ class Stage:
         if self.cfg.diffusion_target == "sample":
             z0 = z0 + torch.randn_like(z0) * (0.5 * logvar[idx]).exp()
         part = b["partial"][:, : m.cfg.cond_points]
-        return m.diffusion.loss(z0, m.normalise(part)), {}
+        return m.diffusion.loss(
+            z0, m.normalise(part), self.shadow_of(b, self.cfg.shadow_dropout)
+        ), {}
+
+    def shadow_of(self, b: dict[str, torch.Tensor], dropout: float = 0.0) -> torch.Tensor | None:
+        """The batch's normalised shadow points for a ``cond_shadow`` model (None otherwise),
+        a ``dropout`` fraction of the items' rows set to NaN (their "no shadow" token)."""
+        m = self.m
+        if m.cfg.cond_shadow <= 0:
+            return None
+        if "shadow" not in b:
+            raise ValueError("a cond_shadow model needs data with shadow_points (data.py)")
+        sh = m.normalise(b["shadow"][:, : m.cfg.cond_shadow])
+        if dropout > 0:
+            drop = torch.rand(sh.shape[0]) < dropout
+            sh = torch.where(drop[:, None, None], torch.nan, sh)
+        return sh
 
     @torch.no_grad()
     def prepare(self, views: ViewSet) -> None:
@@ -289,8 +316,9 @@ class Stage:
             planes, g = m.vae.decode(m.vae.encode(*m.encode(self.input_of(b)))[0])
         else:
             part = b["partial"][:, : m.cfg.cond_points]
+            sh = b["shadow"][:, : m.cfg.cond_shadow] if m.cfg.cond_shadow > 0 else None
             p_all, g_all, _ = m.complete(
-                part, hypotheses=4, generator=torch.Generator().manual_seed(0)
+                part, hypotheses=4, generator=torch.Generator().manual_seed(0), shadow=sh
             )
             planes, g = p_all[:, 0], g_all[:, 0]
         l1 = sdf_l1(m.sdf(planes, g, b["query"]), b["sdf"], clamp)
@@ -330,8 +358,11 @@ def chamfer_eval(
         elif path == "vae":
             planes, g = model.vae.decode(model.vae.encode(*model.encode(comp))[0])
         else:
+            sh = None
+            if model.cfg.cond_shadow > 0 and "shadow_points" in a:
+                sh = torch.from_numpy(a["shadow_points"][i][: model.cfg.cond_shadow])[None]
             p_all, g_all, _ = model.complete(
-                torch.from_numpy(part[: model.cfg.cond_points])[None], hypotheses=4
+                torch.from_numpy(part[: model.cfg.cond_points])[None], hypotheses=4, shadow=sh
             )
             planes, g = p_all[:, 0], g_all[:, 0]
         grid, origin, spacing = sdf_grid(model, planes, g, 33, refine=2)
@@ -442,7 +473,14 @@ class Trainer:
         m.cfg = ModelConfig.from_dict({**m.cfg.to_dict(), **cfg.model})
         if "vae" in stages:
             m.vae = TriplaneVAE(m.cfg)
+        old = m.diffusion.state_dict()
         m.diffusion = LatentDiffusion(m.cfg)
+        if cfg.warm_start and "vae" not in stages:
+            new = m.diffusion.state_dict()
+            kept = {k: v for k, v in old.items() if k in new and new[k].shape == v.shape}
+            m.diffusion.load_state_dict(kept, strict=False)
+            log.info("diffusion warm start: %d of %d tensors kept", len(kept), len(new))
+            self.meta["diffusion_warm_start"] = sorted(set(new) - set(kept))
         for s in stages:
             for k in ("steps", "seconds", "val_sdf_l1_mm", "chamfer_mm"):
                 self.meta.get(k, {}).pop(s, None)
@@ -744,6 +782,12 @@ def main(argv: list[str] | None = None) -> int:
         help="new diffusion weights on the checkpoint's SDF/VAE (--model: diffusion fields)",
     )
     ap.add_argument(
+        "--warm-start",
+        action="store_true",
+        help="with --reset-diffusion: keep the old diffusion weights that fit the new stage",
+    )
+    ap.add_argument("--shadow-dropout", type=float, default=0.15)
+    ap.add_argument(
         "--reset-vae",
         action="store_true",
         help="new VAE and diffusion weights on the checkpoint's SDF stage (--model: their fields)",
@@ -771,6 +815,8 @@ def main(argv: list[str] | None = None) -> int:
         fresh=a.fresh,
         reset_diffusion=a.reset_diffusion,
         reset_vae=a.reset_vae,
+        warm_start=a.warm_start,
+        shadow_dropout=a.shadow_dropout,
     )
     summary = Trainer(cfg).run()
     log.info("summary: %s", json.dumps(summary))
