@@ -9,7 +9,9 @@ the camera pose, the table plane) ``Completer.complete`` does, per item:
    ``canonical_yaw`` "principal" x along the visible points' longest horizontal extent).
    Metric, the category's fixed cube.
 2. **Hypotheses**: ``num_hypotheses`` latents by few-step DDIM of the latent diffusion stage,
-   conditioned on ``cond_points`` observed points; the hypotheses of *all* items go through the
+   conditioned on ``cond_points`` observed points (and for a ``cond_shadow`` checkpoint on
+   ``data.shadow_points`` from the item's depth: where the camera did not see empty space; the
+   "no shadow" token without depth); the hypotheses of *all* items go through the
    denoiser, the VAE decoder and the scoring in one batch. Each item's start noise comes from its
    own seed, so a result does not depend on what else is in the batch.
 3. **Ranking** against the observation, from direct SDF queries (no grid): the observed points
