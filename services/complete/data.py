@@ -14,7 +14,10 @@ For each shape of one category this module
    and records the visible fraction;
 4. samples the shape's SDF (70% near the surface, 30% uniform in the category's fixed cube) and
    clean surface points with normals, all in the view's *canonical frame* (see
-   ``canonical_from_observation``), the frame the model works in.
+   ``canonical_from_observation``), the frame the model works in;
+5. renders the whole scene's depth (object, occluder, table) and keeps ``shadow_points``: points
+   on the boundary of what the camera did not see empty (``shadow_points``), as inference
+   computes them from a real scene's depth.
 
 One compressed ``.npz`` per shape holds all its views; ``manifest.json`` records the settings.
 ``services/complete/README.md`` documents every array. Deterministic by ``--seed``.
