@@ -88,7 +88,8 @@ class OrchestratorConfig(BaseModel):
         4,
         ge=0,
         description="the scene depth goes to completion pooled (nearest of NxN blocks) for "
-        "free-space carving; 0 = not sent",
+        "free-space carving and a shadow-conditioned checkpoint's shadow points (trained on "
+        "4 x 4); 0 = not sent",
     )
 
     def complete_address(self, category: str) -> str | None:
