@@ -27,7 +27,7 @@ VIEWS, SDF, PARTIAL, SURF = 2, 2048, 512, 2048
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("complete") / "box"
-    cfg = D.DataConfig(sdf_samples=SDF, partial_points=PARTIAL, drops=12)
+    cfg = D.DataConfig(sdf_samples=SDF, partial_points=PARTIAL, drops=12, shadow_points=512)
     manifest = D.build_dataset("box", 2, VIEWS, out, cfg=cfg, seed=7)
     return out, manifest
 
@@ -503,7 +503,7 @@ def test_shadow_points_lie_in_what_the_camera_did_not_see():
 
 def test_shadow_points_leave_every_other_array_as_it_was():
     """``shadow_rng`` draws only the shadow: the view's other arrays are those without it."""
-    cfg = D.DataConfig(sdf_samples=SDF, partial_points=PARTIAL, drops=12)
+    cfg = D.DataConfig(sdf_samples=SDF, partial_points=PARTIAL, drops=12, shadow_points=512)
     cube = D.Cube.for_category("hammer")
     shape = D.shape_source("hammer", None, "train")(3, np.random.default_rng([0, 3, 0]))
     a, _ = D.build_shape(shape, 2, cfg, cube, np.random.default_rng(1))

@@ -149,8 +149,9 @@ class DataConfig:
     near_sigmas: tuple[float, float] = (0.005, 0.02)
     surface_points: int = 2048
     sign_rays: int = 3
-    # the scene's shadow (``shadow_points``): points per view (0 = none stored)
-    shadow_points: int = 512
+    # the scene's shadow (``shadow_points``): points per view (0 = none stored; 512 for a
+    # ``cond_shadow`` checkpoint, ``--shadow-points``)
+    shadow_points: int = 0
 
     def to_dict(self) -> dict:
         """JSON-ready dict (tuples become lists)."""
@@ -858,12 +859,16 @@ def simulate_view(
         roi = full[v0:v1, u0:u1].reshape(-1)
         roi[final] = z_noisy  # the object's pixels as the partial cloud saw them
         roi[mask & ~final] = np.nan  # sensor dropouts
-        if cut is not None:  # the image cut stands for a wall just in front of the object
-            theta, thr = cut
-            wall = gu.reshape(-1) * np.cos(theta) + gv.reshape(-1) * np.sin(theta) >= thr
-            front = t_hit[idx[~keep]].min() - shadow_rng.uniform(0.01, 0.06)
-            roi[wall] = np.fmin(roi[wall], front)
         full[v0:v1, u0:u1] = roi.reshape(v1 - v0, u1 - u0)
+        if cut is not None:
+            # the image cut stands for a wall just in front of the object over the whole image
+            # beyond the cut line: a wall over the object's box only (session 32's data) outlined
+            # the hidden part's extent, which no real occluder does
+            theta, thr = cut
+            iu, iv = np.meshgrid(np.arange(cfg.width), np.arange(cfg.height))
+            wall = iu * np.cos(theta) + iv * np.sin(theta) >= thr
+            front = t_hit[idx[~keep]].min() - shadow_rng.uniform(0.01, 0.06)
+            full[wall] = np.fmin(full[wall], front)
         k = CameraIntrinsics(cfg.width, cfg.height, cfg.fx, cfg.fy, cfg.cx, cfg.cy)
         pts = shadow_points(
             pool_depth(full, SHADOW_POOL), k, can_w @ w_c, cube, cfg.shadow_points, shadow_rng
@@ -1245,9 +1250,17 @@ def main(argv: list[str] | None = None) -> int:
         default=d.max_removed,
         help="an occluded view loses r ~ U(0, this) of the object's visible pixels",
     )
+    ap.add_argument(
+        "--shadow-points",
+        type=int,
+        default=d.shadow_points,
+        help="shadow points per view (for a cond_shadow checkpoint; 0: none)",
+    )
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", stream=sys.stdout)
-    cfg = DataConfig(occlusion_prob=a.occlusion_prob, max_removed=a.max_removed)
+    cfg = DataConfig(
+        occlusion_prob=a.occlusion_prob, max_removed=a.max_removed, shadow_points=a.shadow_points
+    )
     if a.sdf_samples:
         cfg.sdf_samples = a.sdf_samples
     if a.drops:
