@@ -22,12 +22,14 @@ from services.complete.model import (
 from services.complete.train import TrainConfig, Trainer
 
 VIEWS, SDF, PARTIAL, SURF = 2, 2048, 512, 2048
+# the fixture dataset's settings (a rerun with other settings rebuilds every shape)
+SMALL = dict(sdf_samples=SDF, partial_points=PARTIAL, drops=12, shadow_points=512)
 
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("complete") / "box"
-    cfg = D.DataConfig(sdf_samples=SDF, partial_points=PARTIAL, drops=12, shadow_points=512)
+    cfg = D.DataConfig(**SMALL)
     manifest = D.build_dataset("box", 2, VIEWS, out, cfg=cfg, seed=7)
     return out, manifest
 
@@ -41,7 +43,7 @@ def test_dataset_grows_keeping_built_shapes(dataset, tmp_path):
     out = tmp_path / "box"
     shutil.copytree(src, out)
     before = {f.name: (f.read_bytes(), f.stat().st_mtime_ns) for f in out.glob("*.npz")}
-    cfg = D.DataConfig(sdf_samples=SDF, partial_points=PARTIAL, drops=12)
+    cfg = D.DataConfig(**SMALL)
     grown = D.build_dataset("box", 3, VIEWS, out, cfg=cfg, seed=7)
     assert grown["count"] == 3 and [s["file"] for s in grown["shapes"]][-1] == "00002.npz"
     assert grown["shapes"][:2] == manifest["shapes"]
@@ -54,7 +56,7 @@ def test_dataset_grows_keeping_built_shapes(dataset, tmp_path):
     assert D._reusable_manifest(out, "box", "train", None, 7, VIEWS, cfg, cube) is not None
     assert D._reusable_manifest(out, "box", "train", None, 8, VIEWS, cfg, cube) is None
     assert D._reusable_manifest(out, "box", "train", None, 7, VIEWS + 1, cfg, cube) is None
-    other = D.DataConfig(sdf_samples=SDF, partial_points=PARTIAL, drops=13)
+    other = D.DataConfig(**{**SMALL, "drops": 13})
     assert D._reusable_manifest(out, "box", "train", None, 7, VIEWS, other, cube) is None
 
 
@@ -69,7 +71,7 @@ def test_views_cut_by_the_cube_are_counted_and_warned(dataset, tmp_path, caplog)
         outside = np.any((surf < cube.lo) | (surf > cube.hi), axis=-1).mean(-1)
         np.testing.assert_allclose(s["outside_cube_fractions"], outside, atol=1e-4)
     assert manifest["stats"]["views_cut_by_cube"] == 0.0
-    cfg = D.DataConfig(sdf_samples=SDF, partial_points=PARTIAL, drops=12)
+    cfg = D.DataConfig(**SMALL)
     with caplog.at_level("WARNING", logger=D.log.name):
         small = D.build_dataset(
             "box", 1, VIEWS, tmp_path / "small", cfg=cfg, seed=7, cube_half=0.03
@@ -503,7 +505,7 @@ def test_shadow_points_lie_in_what_the_camera_did_not_see():
 
 def test_shadow_points_leave_every_other_array_as_it_was():
     """``shadow_rng`` draws only the shadow: the view's other arrays are those without it."""
-    cfg = D.DataConfig(sdf_samples=SDF, partial_points=PARTIAL, drops=12, shadow_points=512)
+    cfg = D.DataConfig(**SMALL)
     cube = D.Cube.for_category("hammer")
     shape = D.shape_source("hammer", None, "train")(3, np.random.default_rng([0, 3, 0]))
     a, _ = D.build_shape(shape, 2, cfg, cube, np.random.default_rng(1))
