@@ -576,3 +576,59 @@ def test_shadow_tokens_train_warm_and_complete_with_and_without_depth(dataset, t
         [Observation(pts, w_c, depth=pool_depth(depth, 4), intrinsics=CameraIntrinsics())]
     )
     assert len(res) == 1
+
+
+@pytest.mark.parametrize("kind", ["box", "cylinder"])
+def test_footprint_occluder_stands_just_clear_of_a_long_flat_object(kind):
+    """A 35 x 3 x 3 cm bar lying on the table, aimed at near its middle: the "circle" occluder
+    stands beyond the bar's 17.5 cm bounding circle, where a short occluder hides little; the
+    "footprint" one stands 0.5-8 cm clear of the bar itself, on the line of sight, and at least
+    0.3 x the reference height tall."""
+    from scipy.spatial import cKDTree
+
+    bar = trimesh.creation.box(extents=[0.35, 0.03, 0.03])
+    bar.apply_translation([0.0, 0.0, 0.015])
+    aim = np.array([0.02, 0.015, 0.03])  # on its top face
+    eye = np.array([0.02, -0.6, 0.5])  # the camera faces the bar's long side
+    radius = float(np.linalg.norm([0.175, 0.015]))
+    verts = np.asarray(bar.vertices)
+    dense = trimesh.sample.sample_surface_even(bar, 4000, seed=0)[0][:, :2]
+    fp = cKDTree(np.concatenate([verts, verts[np.asarray(bar.faces)].mean(1)])[:, :2])
+    for seed in range(20):
+        circle = D._occluder(kind, np.random.default_rng(seed), eye, aim, np.zeros(3), radius, 0.03)
+        occ = D._occluder(
+            kind, np.random.default_rng(seed), eye, aim, np.zeros(3), radius, 0.03, fp, 0.15
+        )
+        c_xy = np.asarray(circle.vertices)[:, :2].mean(0)
+        o_xy = np.asarray(occ.vertices)[:, :2].mean(0)
+        assert np.linalg.norm(c_xy) > radius
+        assert abs(o_xy[0] - aim[0]) < 1e-6 and o_xy[1] < 0  # on the sight line, camera side
+        gap = cKDTree(dense).query(np.asarray(occ.vertices)[:, :2])[0].min()
+        assert 0.0 < gap < 0.09, gap  # clear of the bar (the box's corners may reach past 8 cm)
+        assert np.ptp(np.asarray(occ.vertices)[:, 2]) >= 0.3 * 0.15 + 0.01 - 1e-9
+        assert np.linalg.norm(o_xy) < np.linalg.norm(c_xy)
+
+
+def test_footprint_occluders_hide_what_the_clutter_level_asks_of_a_hammer():
+    """Hammer views occluded by a box or cylinder: with the circle clearance and the hammer's own
+    height most hide nothing at all; standing clear of the footprint at clutter heights, most
+    hide something and their median is within the executor's normal band (visible 0.4-0.7)."""
+    shape = D.shape_source("hammer", None, "train")(5, np.random.default_rng([0, 5, 0]))
+    cube = D.Cube.for_category("hammer", 0.28)
+    old = D.DataConfig(
+        **{**SMALL, "shadow_points": 0},
+        occlusion_prob=1.0,
+        max_removed=0.8,
+        occluder_weights=(0.5, 0.5, 0.0),
+    )
+    new = D.DataConfig(
+        **{**old.to_dict(), "occluder_clearance": "footprint", "occluder_ref_height": 0.15}
+    )
+    vis = {}
+    for name, cfg in (("old", old), ("new", new)):
+        z, _ = D.build_shape(
+            shape, 24, D.DataConfig.from_dict(cfg.to_dict()), cube, np.random.default_rng(7)
+        )
+        vis[name] = z["visible_fraction"]
+    assert np.median(vis["old"]) > 0.95
+    assert np.mean(vis["new"] < 0.95) > 0.6 and 0.4 < np.median(vis["new"]) < 0.8

@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+from scipy.spatial import cKDTree
 
 log = logging.getLogger(__name__)
 
@@ -141,6 +142,15 @@ class DataConfig:
     max_removed: float = 0.6
     occluder_weights: tuple[float, float, float] = (0.4, 0.3, 0.3)  # box, cylinder, image cut
     occluder_tries: int = 6
+    # where a box or cylinder occluder stands (``_occluder``): "circle" = just outside the
+    # object's horizontal bounding circle (the datasets of the committed checkpoints), "footprint"
+    # = just outside the object's own footprint on the line of sight, as the executor's clutter
+    # stands (for a 35 cm hammer the circle puts it 17 cm from the handle, where it hides nothing)
+    occluder_clearance: str = "circle"
+    # occluder heights are U(0.3, 1.5) x max(object height, this) + 1 cm: 0 = the object's height
+    # alone (the committed datasets: a 3 cm hammer lying flat gets 2-5 cm occluders); the
+    # executor's occluders are the scene's tallest objects, 10-30 cm
+    occluder_ref_height: float = 0.0
     min_visible_pixels: int = 60
     # samples
     partial_points: int = 2048
@@ -670,30 +680,46 @@ def _occluder(
     obj_center: np.ndarray,
     obj_radius: float,
     obj_height: float,
+    footprint: cKDTree | None = None,
+    ref_height: float = 0.0,
 ) -> trimesh.Trimesh:
     """A box or cylinder standing on the table between the camera and the object (world frame).
 
     It stands on the line of sight from ``eye`` to ``aim`` (a visible object point), 0.5-8 cm in
-    front of the object's horizontal bounding circle, 0.3-1.5x the object's height.
+    front of the object's horizontal bounding circle, or with ``footprint`` (a KD-tree of the
+    object's points projected on the table) 0.5-8 cm clear of the object itself; its height is
+    0.3-1.5x max(the object's height, ``ref_height``) + 1 cm (``DataConfig.occluder_clearance``,
+    ``occluder_ref_height``).
     """
     size = rng.uniform(0.03, 0.10)
-    h = obj_height * rng.uniform(0.3, 1.5) + 0.01
+    h = max(obj_height, ref_height) * rng.uniform(0.3, 1.5) + 0.01
     if kind == "box":
-        m = trimesh.creation.box(extents=[size, rng.uniform(0.03, 0.12), h])
+        depth = rng.uniform(0.03, 0.12)
+        m = trimesh.creation.box(extents=[size, depth, h])
         tf = np.eye(4)
         tf[:3, :3] = _rot_z(rng.uniform(0, np.pi))
         m.apply_transform(tf)
+        reach = 0.5 * float(np.hypot(size, depth))  # its footprint's circumradius
     else:
         m = trimesh.creation.cylinder(radius=size / 2, height=h, sections=24)
+        reach = size / 2
     # walk along the horizontal projection of the sight line from aim toward the camera
     d = (eye - aim)[:2]
     d /= np.linalg.norm(d)
-    want = obj_radius + rng.uniform(0.005, 0.08) + size / 2
-    rel = aim[:2] - obj_center[:2]
-    # smallest s >= 0 with |rel + s d| = want (the point leaves the circle of radius want)
-    b, c = float(rel @ d), float(rel @ rel) - want**2
-    s = -b + np.sqrt(max(b * b - c, 0.0))
-    pos = aim[:2] + max(s, 0.0) * d
+    gap = rng.uniform(0.005, 0.08)
+    if footprint is None:
+        want = obj_radius + gap + size / 2
+        rel = aim[:2] - obj_center[:2]
+        # smallest s >= 0 with |rel + s d| = want (the point leaves the circle of radius want)
+        b, c = float(rel @ d), float(rel @ rel) - want**2
+        s = max(-b + np.sqrt(max(b * b - c, 0.0)), 0.0)
+    else:
+        # the first point, in 5 mm steps, whose distance to the object's footprint is reach + gap
+        steps = np.arange(0.0, 2 * obj_radius + reach + gap + 0.005, 0.005)
+        clear, _ = footprint.query(aim[:2] + steps[:, None] * d)
+        ok = np.flatnonzero(clear >= reach + gap)
+        s = float(steps[ok[0]] if len(ok) else steps[-1])
+    pos = aim[:2] + s * d
     m.apply_translation([pos[0], pos[1], h / 2])
     return m
 
@@ -790,9 +816,25 @@ def simulate_view(
             else:
                 best, best_err, best_mesh = None, np.inf, None
                 hit_w = eye + dirs_w[idx] * t_hit[idx, None]
+                footprint = None
+                if cfg.occluder_clearance == "footprint":
+                    tri = verts_w[np.asarray(mesh.faces)]
+                    footprint = cKDTree(np.concatenate([verts_w, tri.mean(1)])[:, :2])
+                elif cfg.occluder_clearance != "circle":
+                    raise ValueError(f"occluder_clearance {cfg.occluder_clearance!r}")
                 for _ in range(cfg.occluder_tries):
                     aim = hit_w[int(rng.integers(n_obj))]
-                    occ = _occluder(OCCLUSION_KINDS[kind], rng, eye, aim, center, radius, hi[2])
+                    occ = _occluder(
+                        OCCLUSION_KINDS[kind],
+                        rng,
+                        eye,
+                        aim,
+                        center,
+                        radius,
+                        hi[2],
+                        footprint,
+                        cfg.occluder_ref_height,
+                    )
                     t_occ, _ = _cast(_o3d_scene([occ]), eye, dirs_w[idx])
                     k = ~(t_occ < t_hit[idx])
                     removed = 1 - k.mean()
@@ -1256,10 +1298,30 @@ def main(argv: list[str] | None = None) -> int:
         default=d.shadow_points,
         help="shadow points per view (for a cond_shadow checkpoint; 0: none)",
     )
+    ap.add_argument(
+        "--occluder-clearance",
+        choices=["circle", "footprint"],
+        default=d.occluder_clearance,
+        help="an occluder stands clear of the object's bounding circle or of its footprint",
+    )
+    ap.add_argument(
+        "--occluder-ref-height",
+        type=float,
+        default=d.occluder_ref_height,
+        help="occluders are 0.3-1.5x max(object height, this) tall (m; 0: the object's height)",
+    )
+    ap.add_argument(
+        "--occluder-tries", type=int, default=d.occluder_tries, help="placements per occluder"
+    )
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", stream=sys.stdout)
     cfg = DataConfig(
-        occlusion_prob=a.occlusion_prob, max_removed=a.max_removed, shadow_points=a.shadow_points
+        occlusion_prob=a.occlusion_prob,
+        max_removed=a.max_removed,
+        shadow_points=a.shadow_points,
+        occluder_clearance=a.occluder_clearance,
+        occluder_ref_height=a.occluder_ref_height,
+        occluder_tries=a.occluder_tries,
     )
     if a.sdf_samples:
         cfg.sdf_samples = a.sdf_samples
