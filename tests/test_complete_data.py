@@ -269,6 +269,20 @@ def test_reset_diffusion_keeps_the_sdf_and_vae_stages(dataset, tmp_path):
     assert not torch.equal(a["diffusion.out.weight"], b["diffusion.out.weight"])
 
 
+@pytest.mark.parametrize(
+    "flags", [{}, {"reset_vae": True}, {"reset_vae": True, "reset_diffusion": True}]
+)
+def test_warm_start_without_a_new_diffusion_stage_on_the_old_vae_is_refused(tmp_path, flags):
+    """--warm-start only means something with --reset-diffusion and the old VAE: anything else
+    is refused before any data is read, not silently ignored."""
+    cfg = TrainConfig(category="box", data=str(tmp_path / "none"), out=str(tmp_path / "b.pt"))
+    cfg.warm_start = True
+    for k, v in flags.items():
+        setattr(cfg, k, v)
+    with pytest.raises(ValueError, match="--warm-start needs --reset-diffusion"):
+        Trainer(cfg)
+
+
 def test_reset_vae_keeps_the_sdf_stage_and_builds_the_new_vae(dataset, tmp_path):
     """--reset-vae: new VAE (here with decoder blocks) and diffusion on the checkpoint's SDF
     stage; the encoder is untouched, a non-VAE field is refused."""

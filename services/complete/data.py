@@ -10,8 +10,8 @@ For each shape of one category this module
    z-dependent Gaussian depth noise and edge / grazing-angle dropouts and back-projects the object
    pixels to a partial cloud in the world frame (table plane z=0, +z up);
 3. occludes the view as clutter does (a box or cylinder standing on the table between the camera
-   and the shape, or a straight image-space cut of the mask), removing 0-60% of the visible pixels,
-   and records the visible fraction;
+   and the shape, clear of its bounding circle or of its footprint, or a straight image-space cut
+   of the mask), removing 0-60% of the visible pixels, and records the visible fraction;
 4. samples the shape's SDF (70% near the surface, 30% uniform in the category's fixed cube) and
    clean surface points with normals, all in the view's *canonical frame* (see
    ``canonical_from_observation``), the frame the model works in;

@@ -404,6 +404,11 @@ class Trainer:
     """Runs the stages with time budgets, logging, checkpoints and resume."""
 
     def __init__(self, cfg: TrainConfig):
+        if cfg.warm_start and (cfg.reset_vae or not cfg.reset_diffusion):
+            raise ValueError(
+                "--warm-start needs --reset-diffusion without --reset-vae (it starts a new "
+                "diffusion stage from the old one's weights; a new VAE makes them meaningless)"
+            )
         self.cfg = cfg
         self.out = Path(cfg.out)
         stem = self.out.with_suffix("")
