@@ -1,0 +1,27 @@
+# session 33: hammer's diffusion stage retrained on views whose box and cylinder occluders stand
+# where the executor's clutter stands (clear of the hammer's footprint, not of its 17 cm bounding
+# circle) and as tall (0.3-1.5 x max(hammer height, 15 cm)).
+# Data: session 20's hammer recipe (../hammer_s32/run.sh without the shadow) plus the two flags
+python -m services.complete.data --category hammer --num-shapes 1200 --views-per-shape 6 \
+    --out data/complete/hammer_fp --split train --workers 2 --occlusion-prob 0.85 \
+    --max-removed 0.8 --cube-half 0.28 --occluder-clearance footprint --occluder-ref-height 0.15
+# a new diffusion stage on the committed checkpoint's SDF and VAE stages, the 60 minutes session
+# 30's diffusion stage had (hammer stays at 120 minutes), 2 threads, alone
+mkdir -p data/complete/s33 && cp services/complete/checkpoints/hammer.pt data/complete/s33/
+python -m services.complete.train --category hammer --data data/complete/hammer_fp \
+    --out data/complete/s33/hammer.pt --stage diffusion --reset-diffusion --minutes 60 \
+    --threads 2
+# the committed checkpoint on this host (identical to ../hammer_s32/committed_60)
+python -m benchmarks complete --categories hammer --no-batch --levels normal --per-category 60 \
+    --threads 1 --out committed_60
+# its evaluation: the same 60 captures as committed_60 and the same 30 pick trials as
+# ../hammer_s32/pick_hammer_committed_30.json (26 of 30 on this kind of host), the two at a time
+python -m benchmarks complete --categories hammer --no-batch --levels normal --per-category 60 \
+    --threads 1 --checkpoints data/complete/s33 --out s33_60
+python -m benchmarks pick --categories hammer --completion-only --trials-per-category 30 \
+    --checkpoints data/complete/s33 --name pick_hammer_s33_30 --out .
+python benchmarks/results/hammer_s30/scripts/paired.py committed_60/complete.json s33_60/complete.json
+python benchmarks/results/hammer_s28/scripts/compare.py committed_60/complete.json \
+    s33_60/complete.json
+# taken: copied to services/complete/checkpoints/hammer.pt; its .loss.csv is the committed SDF and
+# VAE rows plus this run's diffusion rows, .summary.json likewise
