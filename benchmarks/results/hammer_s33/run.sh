@@ -1,6 +1,14 @@
 # session 33: hammer's diffusion stage retrained on views whose box and cylinder occluders stand
 # where the executor's clutter stands (clear of the hammer's footprint, not of its 17 cm bounding
 # circle) and as tall (0.3-1.5 x max(hammer height, 15 cm)).
+# Probes (40 shapes x 6 views, 1 worker; visible_by_kind.txt), the old rule and the new:
+for a in "circle 0" "footprint 0.15"; do set -- $a
+    python -m services.complete.data --category hammer --num-shapes 40 --views-per-shape 6 \
+        --out /tmp/hp_$1_$2 --split train --occlusion-prob 0.85 --max-removed 0.8 \
+        --cube-half 0.28 --occluder-clearance $1 --occluder-ref-height $2
+done
+python benchmarks/results/hammer_s33/scripts/visible_by_kind.py /tmp/hp_circle_0 \
+    /tmp/hp_footprint_0.15 data/complete/hammer_fp > visible_by_kind.txt
 # Data: session 20's hammer recipe (../hammer_s32/run.sh without the shadow) plus the two flags
 python -m services.complete.data --category hammer --num-shapes 1200 --views-per-shape 6 \
     --out data/complete/hammer_fp --split train --workers 2 --occlusion-prob 0.85 \
@@ -25,3 +33,8 @@ python benchmarks/results/hammer_s28/scripts/compare.py committed_60/complete.js
     s33_60/complete.json
 # taken: copied to services/complete/checkpoints/hammer.pt; its .loss.csv is the committed SDF and
 # VAE rows plus this run's diffusion rows, .summary.json likewise
+# 8 hypotheses instead of 4 with this checkpoint (hyp8_60; 2 threads): not taken
+python -m benchmarks complete --categories hammer --no-batch --levels normal --per-category 60 \
+    --threads 2 --hypotheses 8 --out hyp8_60
+# the full bench, from a clean worktree of the commit that took the checkpoint
+git worktree add /tmp/s33wt HEAD && cd /tmp/s33wt && python -m benchmarks complete --per-category 10
