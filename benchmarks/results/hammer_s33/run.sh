@@ -38,3 +38,22 @@ python -m benchmarks complete --categories hammer --no-batch --levels normal --p
     --threads 2 --hypotheses 8 --out hyp8_60
 # the full bench, from a clean worktree of the commit that took the checkpoint
 git worktree add /tmp/s33wt HEAD && cd /tmp/s33wt && python -m benchmarks complete --per-category 10
+# the pick bench's 10 hammer completion trials with the new checkpoint, merged into pick.json and
+# pick_no_fallback.json (the trials without completion do not read the checkpoint)
+python -m benchmarks pick --categories hammer --completion-only --trials-per-category 10 \
+    --name pick_hammer10_s33 --out .
+python -m benchmarks pick --categories hammer --completion-only --no-fallback \
+    --trials-per-category 10 --name pick_hammer10_nofallback_s33 --out .
+python -m benchmarks pick --merge benchmarks/results/pick.json \
+    benchmarks/results/hammer_s33/pick_hammer10_s33.json --name pick --out benchmarks/results
+python -m benchmarks pick --merge benchmarks/results/pick_no_fallback.json \
+    benchmarks/results/hammer_s33/pick_hammer10_nofallback_s33.json --no-fallback \
+    --name pick_no_fallback --out benchmarks/results
+# the other categories' views under both rules (30 shapes x 6 views each; not trained on)
+for c in apple bottle bowl box can; do
+    python -m services.complete.data --category $c --num-shapes 30 --views-per-shape 6 \
+        --out /tmp/vp_$c --split train --occlusion-prob 0.85 --max-removed 0.8
+    python -m services.complete.data --category $c --num-shapes 30 --views-per-shape 6 \
+        --out /tmp/vpf_$c --split train --occlusion-prob 0.85 --max-removed 0.8 \
+        --occluder-clearance footprint --occluder-ref-height 0.15
+done  # visible_other_categories.txt: scripts/visible_by_kind.py on each
