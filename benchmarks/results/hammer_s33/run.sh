@@ -57,3 +57,7 @@ for c in apple bottle bowl box can; do
         --out /tmp/vpf_$c --split train --occlusion-prob 0.85 --max-removed 0.8 \
         --occluder-clearance footprint --occluder-ref-height 0.15
 done  # visible_other_categories.txt: scripts/visible_by_kind.py on each
+# validation SDF L1 by occluder kind and visible-fraction band on this data's 720 held-out views,
+# the checkpoint before (git show d739e75:services/complete/checkpoints/hammer.pt) and this one
+PYTHONPATH=. python benchmarks/results/hammer_s33/scripts/val_by_band.py data/complete/hammer_fp \
+    /tmp/s30ck/hammer.pt services/complete/checkpoints/hammer.pt > val_by_band.txt
