@@ -644,5 +644,7 @@ def test_footprint_occluders_hide_what_the_clutter_level_asks_of_a_hammer():
             shape, 24, D.DataConfig.from_dict(cfg.to_dict()), cube, np.random.default_rng(7)
         )
         vis[name] = z["visible_fraction"]
+    with pytest.raises(ValueError, match="occluder_clearance 'ring'"):
+        D.DataConfig(occluder_clearance="ring")
     assert np.median(vis["old"]) > 0.95
     assert np.mean(vis["new"] < 0.95) > 0.6 and 0.4 < np.median(vis["new"]) < 0.8

@@ -112,6 +112,10 @@ class Cube:
 # --------------------------------------------------------------------------- settings
 
 
+#: Where a box or cylinder occluder stands (``DataConfig.occluder_clearance``).
+OCCLUDER_CLEARANCES = ("circle", "footprint")
+
+
 @dataclass
 class DataConfig:
     """Every knob of the pipeline (recorded in the manifest). Lengths in metres, angles degrees."""
@@ -162,6 +166,12 @@ class DataConfig:
     # the scene's shadow (``shadow_points``): points per view (0 = none stored; 512 for a
     # ``cond_shadow`` checkpoint, ``--shadow-points``)
     shadow_points: int = 0
+
+    def __post_init__(self) -> None:
+        if self.occluder_clearance not in OCCLUDER_CLEARANCES:
+            raise ValueError(
+                f"occluder_clearance {self.occluder_clearance!r}: one of {OCCLUDER_CLEARANCES}"
+            )
 
     def to_dict(self) -> dict:
         """JSON-ready dict (tuples become lists)."""
@@ -820,8 +830,6 @@ def simulate_view(
                 if cfg.occluder_clearance == "footprint":
                     tri = verts_w[np.asarray(mesh.faces)]
                     footprint = cKDTree(np.concatenate([verts_w, tri.mean(1)])[:, :2])
-                elif cfg.occluder_clearance != "circle":
-                    raise ValueError(f"occluder_clearance {cfg.occluder_clearance!r}")
                 for _ in range(cfg.occluder_tries):
                     aim = hit_w[int(rng.integers(n_obj))]
                     occ = _occluder(
@@ -1300,7 +1308,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument(
         "--occluder-clearance",
-        choices=["circle", "footprint"],
+        choices=OCCLUDER_CLEARANCES,
         default=d.occluder_clearance,
         help="an occluder stands clear of the object's bounding circle or of its footprint",
     )
