@@ -61,3 +61,7 @@ done  # visible_other_categories.txt: scripts/visible_by_kind.py on each
 # the checkpoint before (git show d739e75:services/complete/checkpoints/hammer.pt) and this one
 PYTHONPATH=. python benchmarks/results/hammer_s33/scripts/val_by_band.py data/complete/hammer_fp \
     /tmp/s30ck/hammer.pt services/complete/checkpoints/hammer.pt > val_by_band.txt
+# the refinement's halved step (0.05) for hammer too, with this checkpoint (lr05_60; 2 threads):
+# not taken
+python -m benchmarks complete --categories hammer --no-batch --levels normal --per-category 60 \
+    --threads 2 --refine-lr-categories box=0.1 --out lr05_60
