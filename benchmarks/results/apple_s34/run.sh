@@ -35,3 +35,15 @@ python -m benchmarks pick --categories apple --completion-only --trials-per-cate
 # are the committed SDF and VAE rows plus this run's diffusion rows
 PYTHONPATH=. python benchmarks/results/apple_s34/merge_curves.py services/complete/checkpoints \
     data/complete/s34 services/complete/checkpoints
+# the full bench, from a clean worktree of the commit that took the checkpoint
+git worktree add /tmp/s34wt HEAD && cd /tmp/s34wt && python -m benchmarks complete --per-category 10
+# the pick bench's 10 apple completion trials with the new checkpoint, merged
+python -m benchmarks pick --categories apple --completion-only --trials-per-category 10 \
+    --name pick_apple10_s34 --out benchmarks/results/apple_s34
+python -m benchmarks pick --categories apple --completion-only --no-fallback \
+    --trials-per-category 10 --name pick_apple10_nofallback_s34 --out benchmarks/results/apple_s34
+python -m benchmarks pick --merge benchmarks/results/pick.json \
+    benchmarks/results/apple_s34/pick_apple10_s34.json --name pick --out benchmarks/results
+python -m benchmarks pick --merge benchmarks/results/pick_no_fallback.json \
+    benchmarks/results/apple_s34/pick_apple10_nofallback_s34.json --no-fallback \
+    --name pick_no_fallback --out benchmarks/results
