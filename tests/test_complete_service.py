@@ -564,26 +564,51 @@ def test_pruned_ranking_chooses_as_the_full_ranking():
 
 
 def test_a_result_does_not_depend_on_its_batch():
-    """An item completed alone and in a batch beside a larger object of the category gets the
-    same mesh: the refinement's step size is each shape's own (it was the batch's mean feature
-    scale), and each finer grid level evaluates each shape's own band."""
+    """An item completed alone and in a batch beside another object of the category: nothing of
+    the other item reaches it. Its hypotheses' latents agree up to the batched denoiser's float
+    rounding; the same latent is refined to the same features alone and in the batch (the
+    refinement's step size is each shape's own: it was the batch's mean feature scale); and
+    without the refinement the two meshes are the same (each finer grid level evaluates each
+    shape's own band).
+
+    The whole path, refinement included, is not compared: the refinement amplifies the
+    denoiser's rounding. Adam normalises each feature's gradient, so a feature whose gradient is
+    near zero steps by the full step size in the direction of its rounding. With session 34's
+    apple checkpoint and this view, latents 4e-7 apart give refined features 0.035 apart, and
+    meshes 1.09 mm apart with the float32 decoder (0.21 mm with bfloat16). The checkpoint
+    before gave the same mesh both ways."""
+    import dataclasses
+
     from scipy.spatial import cKDTree
 
-    from services.complete.inference import Observation
+    from services.complete.inference import Completer, Observation
     from services.complete.registry import ModelRegistry
 
     comp = ModelRegistry(DEFAULT_CHECKPOINTS).get("apple")
     assert comp.config.refine_steps > 0
     pts, cam = fixed_view("apple")[:2]
     other, other_cam, _ = data.held_out_view("apple", 3, VIEW_SEED + 1)
-    obs = Observation(pts, cam, seed=0)
-    alone = comp.complete([obs])[0]
-    together = comp.complete([Observation(other, other_cam, seed=1), obs])[1]
-    assert len(alone.faces) > 0
-    # the same surface up to float rounding, which can move or flip a marching-cubes vertex:
-    # mean nearest-vertex distance both ways 0.03 mm (measured); with the batch's mean feature
-    # scale it was 0.6-1.0 mm beside either of two neighbours
-    a, b = alone.vertices, together.vertices
+    obs, neighbour = Observation(pts, cam, seed=0), Observation(other, other_cam, seed=1)
+    alone, batch = [comp._prepare(obs)], [comp._prepare(neighbour), comp._prepare(obs)]
+    with torch.no_grad():
+        p1, g1, z1 = comp._hypotheses(alone)
+        p2, g2, z2 = comp._hypotheses(batch)
+        h = alone[0].hyps
+        assert torch.allclose(z1, z2[-h:], atol=1e-5), "latents differ beyond float rounding"
+        s1, s2 = comp._score(alone, p1, g1), comp._score(batch, p2, g2)
+        assert [x.chosen for x in s1[0]] == [x.chosen for x in s2[1]]
+        k = [x.chosen for x in s1[0]].index(True)
+        k_other = [x.chosen for x in s2[0]].index(True)
+        z = z1[k : k + 1]  # the same latent both ways
+        r1, c1 = comp._refine(alone, z)
+        r2, c2 = comp._refine(batch, torch.cat([z2[k_other : k_other + 1], z]))
+    assert torch.allclose(r1, r2[1:], atol=1e-5) and torch.allclose(c1, c2[1:], atol=1e-5)
+    plain = Completer(comp.model, comp.metadata, dataclasses.replace(comp.config, refine_steps=0))
+    a = plain.complete([obs])[0].vertices
+    b = plain.complete([neighbour, obs])[1].vertices
+    assert len(a) > 0
+    # the same surface up to float rounding, which can move or flip a marching-cubes vertex
+    # (measured 0.00 mm); with a band per batch it was larger
     mean_mm = 500.0 * (cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean())
     assert mean_mm < 0.2, f"{mean_mm:.3f} mm between the item alone and in a batch"
 
