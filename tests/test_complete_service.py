@@ -34,7 +34,9 @@ VIEW_SEED = 1_000_000
 #: within ``UNMEASURED_FACTOR`` x the Chamfer of the partial cloud itself.
 CHAMFER_BOUND_MM: dict[str, float] = {
     # apple.pt of 15:01 (VAE +15 min, diffusion 8 min on posterior means), 10 refinement
-    # steps: 2.03 mm at seed 0 (seeds 1-2: 2.27, 2.29 mm); the partial cloud: 8.73 mm
+    # steps: 2.03 mm at seed 0 (seeds 1-2: 2.27, 2.29 mm); the partial cloud: 8.73 mm.
+    # Session 34's (a 60-minute diffusion stage on 1,200 shapes): 2.04 mm at seed 0 (seeds 1-2:
+    # 1.90, 2.05; the checkpoint before on the same host 2.17, 2.15, 2.13); partial 8.71 mm
     "apple": 3.5,
     # bottle.pt of session 3 (VAE +12 min, diffusion +6 min), 10 refinement steps: 5.96 mm at
     # seed 0 (seeds 1-2: 6.16, 5.74; the session-2 checkpoint 5.34, 5.40, 5.07; on executor
