@@ -462,7 +462,6 @@ def test_band_cap_evaluates_fewer_points_and_keeps_the_surface():
     assert near.sum() > 1000
     assert (np.abs(got - ref)[near] > 1e-6).mean() < 0.005
     assert (np.sign(got) == np.sign(ref)).all()
-    assert (np.sign(got) == np.sign(ref)).all()
 
 
 def test_cached_cross_attention_matches_the_module():
