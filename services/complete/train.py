@@ -698,35 +698,40 @@ class Trainer:
 
     def plot(self) -> None:
         """Loss curves per stage (train loss and val SDF L1) to the PNG next to the checkpoint."""
-        import matplotlib
+        plot_curves(self.csv_path, self.png_path, self.cfg.category)
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
 
-        with self.csv_path.open() as f:
-            rows = list(csv.DictReader(f))
-        for x, m in zip(rows, cumulative_minutes(rows), strict=True):
-            x["minutes"] = m
-        fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-        for ax, s in zip(axes, STAGES, strict=True):
-            for kind, style in (("train", "-"), ("val", "o-")):
-                r = [x for x in rows if x["stage"] == s and x["kind"] == kind]
-                if not r:
-                    continue
-                t = [x["minutes"] for x in r]
-                key = "loss" if (kind == "train" and s == "diffusion") else "sdf_l1_mm"
-                y = [float(x[key]) if x[key] else float(x["loss"]) * 1000 for x in r]
-                what = "x0 MSE" if key == "loss" else "SDF L1 mm"
-                ax.plot(t, y, style, ms=3, label=f"{kind} {what}")
-            ax.set_title(f"{self.cfg.category}: {s}")
-            ax.set_xlabel("minutes (runs of a stage one after another)")
-            ax.set_yscale("log")
-            ax.grid(alpha=0.3)
-            if ax.lines:
-                ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(self.png_path, dpi=90)
-        plt.close(fig)
+def plot_curves(csv_path: Path, png_path: Path, category: str) -> None:
+    """Loss curves per stage (train loss and val SDF L1) of a ``.loss.csv`` to a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with Path(csv_path).open() as f:
+        rows = list(csv.DictReader(f))
+    for x, m in zip(rows, cumulative_minutes(rows), strict=True):
+        x["minutes"] = m
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    for ax, s in zip(axes, STAGES, strict=True):
+        for kind, style in (("train", "-"), ("val", "o-")):
+            r = [x for x in rows if x["stage"] == s and x["kind"] == kind]
+            if not r:
+                continue
+            t = [x["minutes"] for x in r]
+            key = "loss" if (kind == "train" and s == "diffusion") else "sdf_l1_mm"
+            y = [float(x[key]) if x[key] else float(x["loss"]) * 1000 for x in r]
+            what = "x0 MSE" if key == "loss" else "SDF L1 mm"
+            ax.plot(t, y, style, ms=3, label=f"{kind} {what}")
+        ax.set_title(f"{category}: {s}")
+        ax.set_xlabel("minutes (runs of a stage one after another)")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+        if ax.lines:
+            ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=90)
+    plt.close(fig)
 
 
 def cumulative_minutes(rows: list[dict]) -> list[float]:

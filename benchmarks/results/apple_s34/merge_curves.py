@@ -10,9 +10,8 @@ import csv
 import json
 import sys
 from pathlib import Path
-from types import SimpleNamespace
 
-from services.complete.train import Trainer
+from services.complete.train import plot_curves
 
 
 def main(committed: str, run: str, out: str, category: str = "apple") -> None:
@@ -29,13 +28,7 @@ def main(committed: str, run: str, out: str, category: str = "apple") -> None:
     summary = json.loads((c / f"{category}.summary.json").read_text())
     summary.update(json.loads((r / f"{category}.summary.json").read_text()))
     (o / f"{category}.summary.json").write_text(json.dumps(summary, indent=1))
-    Trainer.plot(
-        SimpleNamespace(
-            csv_path=o / f"{category}.loss.csv",
-            png_path=o / f"{category}.loss.png",
-            cfg=SimpleNamespace(category=category),
-        )
-    )
+    plot_curves(o / f"{category}.loss.csv", o / f"{category}.loss.png", category)
 
 
 if __name__ == "__main__":
