@@ -648,3 +648,55 @@ def test_footprint_occluders_hide_what_the_clutter_level_asks_of_a_hammer():
         D.DataConfig(occluder_clearance="ring")
     assert np.median(vis["old"]) > 0.95
     assert np.mean(vis["new"] < 0.95) > 0.6 and 0.4 < np.median(vis["new"]) < 0.8
+
+
+def test_executor_sensor_drops_the_executor_cameras_edge_band():
+    """``DataConfig.sensor`` "executor": a view's depth goes through the executor camera's own
+    noise model (``scgrasp.sensor.DepthNoise``) with the table and the occluder in the image. A
+    35 x 3 x 3 cm bar seen from 0.7 m: its interior keeps its depth, pixels 2 px inside its rim
+    lose a share as the executor's do (the simple model keeps them: it drops half of the 1-px rim
+    only), and the depths carry the executor's axial noise. On hammer views with the same draws
+    up to the sensor the two sensors see the same visible pixels, and both put them on the
+    hammer."""
+    from scipy import ndimage
+    from scipy.spatial import cKDTree
+
+    bar = trimesh.creation.box(extents=[0.35, 0.03, 0.03])
+    bar.apply_translation([0.0, 0.0, 0.015])
+    eye = np.array([0.0, -0.55, 0.45])
+    w_c = D._look_at(eye, np.zeros(3))
+    cfg = D.DataConfig()
+    gu, gv = np.meshgrid(np.arange(cfg.width), np.arange(cfg.height))
+    dirs_c = np.stack(
+        [(gu + 0.5 - cfg.cx) / cfg.fx, (gv + 0.5 - cfg.cy) / cfg.fy, np.ones(gu.shape)], -1
+    ).reshape(-1, 3)
+    dirs_w = dirs_c @ w_c[:3, :3].T
+    t_hit, _ = D._cast(D._o3d_scene([bar]), eye, dirs_w)
+    mask = np.isfinite(t_hit)
+    final, z = D._executor_sensor(
+        t_hit, dirs_w, eye, None, None, mask, gu.shape, np.random.default_rng(0)
+    )
+    assert not (final & ~mask).any()
+    inside = ndimage.distance_transform_edt(mask.reshape(gu.shape)).reshape(-1)
+    ring2, deep = mask & (np.rint(inside) == 2), mask & (inside >= 6)
+    assert final[deep].mean() > 0.99
+    assert 0.3 < final[ring2].mean() < 0.9, final[ring2].mean()
+    err = z - t_hit[final]
+    assert 0.5e-3 < err.std() < 3e-3 and abs(err.mean()) < 3e-4  # 0.003 z^2 at ~0.7 m
+    with pytest.raises(ValueError, match="sensor 'perfect'"):
+        D.DataConfig(sensor="perfect")
+
+    shape = D.shape_source("hammer", None, "train")(3, np.random.default_rng([0, 3, 0]))
+    cube = D.Cube.for_category("hammer", 0.28)
+    kept = {}
+    for sensor in D.SENSORS:
+        c = D.DataConfig(**{**SMALL, "shadow_points": 0}, sensor=sensor)
+        poses = D.resting_poses(shape.mesh, c.drops, np.random.default_rng(11), 10.0)
+        views = [
+            D.simulate_view(shape, poses, c, cube, np.random.default_rng([11, i])) for i in range(4)
+        ]
+        kept[sensor] = [v.visible_fraction for v in views]
+        for v in views:  # the points lie on the hammer
+            d = cKDTree(v.surface_points).query(v.partial_points)[0]
+            assert np.percentile(d, 95) < 0.01  # (2,048 samples of the true surface)
+    assert kept["simple"] == kept["executor"]

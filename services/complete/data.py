@@ -114,6 +114,11 @@ class Cube:
 
 #: Where a box or cylinder occluder stands (``DataConfig.occluder_clearance``).
 OCCLUDER_CLEARANCES = ("circle", "footprint")
+#: The views' depth sensor model (``DataConfig.sensor``).
+SENSORS = ("simple", "executor")
+#: Pixels around the object's projected box in a view's image: the executor sensor's dropouts
+#: reach 3 px from an edge, so an edge just outside the box must be in the image.
+ROI_MARGIN_PX = {"simple": 2, "executor": 4}
 
 
 @dataclass
@@ -135,6 +140,12 @@ class DataConfig:
     cluster_angle_deg: float = 10.0
     upright_fraction: float = 0.35
     random_rotation_fraction: float = 0.2
+    # sensor model: "simple" (the committed datasets) = the four knobs below; "executor" = the
+    # executor camera's own noise (``scgrasp.sensor.DepthNoise``) on the view's depth image with
+    # the table and the occluder in it: pixels up to 3 px from every depth edge dropped at 70%,
+    # where "simple" drops half of the mask's 1-px rim (the bench's normal hammers lose 0.855 of
+    # their pixels' depth against ~0.95)
+    sensor: str = "simple"
     # sensor noise: sigma_z = depth_sigma_07 * (z / 0.7)^2, divided by max(|cos(incidence)|, 0.3)
     depth_sigma_07: float = 0.0015
     edge_dropout: float = 0.5
@@ -168,6 +179,8 @@ class DataConfig:
     shadow_points: int = 0
 
     def __post_init__(self) -> None:
+        if self.sensor not in SENSORS:
+            raise ValueError(f"sensor {self.sensor!r}: one of {SENSORS}")
         if self.occluder_clearance not in OCCLUDER_CLEARANCES:
             raise ValueError(
                 f"occluder_clearance {self.occluder_clearance!r}: one of {OCCLUDER_CLEARANCES}"
@@ -734,6 +747,37 @@ def _occluder(
     return m
 
 
+def _executor_sensor(
+    t_hit: np.ndarray,
+    dirs_w: np.ndarray,
+    eye: np.ndarray,
+    occ_mesh: trimesh.Trimesh | None,
+    cut_pixels: np.ndarray | None,
+    mask: np.ndarray,
+    shape: tuple[int, int],
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The executor camera's noise (``scgrasp.sensor.DepthNoise``) on a view's image of
+    ``shape`` (its rays ``dirs_w``, z-depth = ray parameter): the object (``t_hit``), the
+    occluder and the table z = 0 in it, so that the noise model finds the depth edges the
+    executor's camera would; an image cut's hidden pixels (``cut_pixels``) are missing (their
+    rim an edge, as an occluder's would be). Returns (the object's pixels in ``mask`` with a
+    depth, (M,) their noisy z-depths)."""
+    from scgrasp.sensor import DepthNoise
+
+    z = np.where(np.isfinite(t_hit), t_hit, np.inf)
+    if occ_mesh is not None:
+        z = np.minimum(z, _cast(_o3d_scene([occ_mesh]), eye, dirs_w)[0])
+    with np.errstate(divide="ignore"):
+        z = np.minimum(z, np.where(dirs_w[:, 2] < 0, -eye[2] / dirs_w[:, 2], np.inf))
+    if cut_pixels is not None:
+        z[cut_pixels] = np.inf
+    z[~np.isfinite(z)] = np.nan
+    noisy = DepthNoise().apply(z.reshape(shape).astype(np.float32), rng).reshape(-1)
+    final = mask & np.isfinite(noisy)
+    return final, noisy[final].astype(np.float64)
+
+
 def simulate_view(
     shape: Shape,
     poses: RestingPoses,
@@ -785,8 +829,9 @@ def simulate_view(
         pc = _transform(np.linalg.inv(w_c), verts_w)
         uu = cfg.fx * pc[:, 0] / pc[:, 2] + cfg.cx
         vv = cfg.fy * pc[:, 1] / pc[:, 2] + cfg.cy
-        u0, u1 = int(max(np.floor(uu.min()) - 2, 0)), int(min(np.ceil(uu.max()) + 2, cfg.width))
-        v0, v1 = int(max(np.floor(vv.min()) - 2, 0)), int(min(np.ceil(vv.max()) + 2, cfg.height))
+        mg = ROI_MARGIN_PX[cfg.sensor]
+        u0, u1 = int(max(np.floor(uu.min()) - mg, 0)), int(min(np.ceil(uu.max()) + mg, cfg.width))
+        v0, v1 = int(max(np.floor(vv.min()) - mg, 0)), int(min(np.ceil(vv.max()) + mg, cfg.height))
         if u1 <= u0 or v1 <= v0:
             continue
         gu, gv = np.meshgrid(np.arange(u0, u1), np.arange(v0, v1))
@@ -855,6 +900,14 @@ def simulate_view(
         # ---- sensor model
         mask = np.zeros(gu.size, dtype=bool)
         mask[idx[keep]] = True
+        if cfg.sensor == "executor":
+            final, z_noisy = _executor_sensor(
+                t_hit, dirs_w, eye, occ_mesh, idx[~keep] if cut else None, mask, gu.shape, rng
+            )
+            if final.sum() < cfg.min_visible_pixels:
+                continue
+            pts_w = eye + dirs_w[final] * z_noisy[:, None]
+            break
         m2 = mask.reshape(gu.shape)
         pad = np.pad(m2, 1, constant_values=False)
         edge = m2 & ~(pad[:-2, 1:-1] & pad[2:, 1:-1] & pad[1:-1, :-2] & pad[1:-1, 2:])
@@ -1180,7 +1233,10 @@ def _reusable_manifest(
         and m.get("objects_dir") == objects_dir
         and m.get("seed") == seed
         and m.get("views_per_shape") == views_per_shape
-        and m.get("settings") == json.loads(json.dumps(cfg.to_dict()))
+        # a key added since (its default reproduces how the shapes were made) counts as default
+        and isinstance(m.get("settings"), dict)
+        and json.loads(json.dumps(DataConfig.from_dict(m["settings"]).to_dict()))
+        == json.loads(json.dumps(cfg.to_dict()))
         and m.get("cube") == {"half": cube.half, "center": list(cube.center)}
     )
     return m if same else None
@@ -1321,6 +1377,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--occluder-tries", type=int, default=d.occluder_tries, help="placements per occluder"
     )
+    ap.add_argument(
+        "--sensor",
+        choices=SENSORS,
+        default=d.sensor,
+        help="depth sensor model: the pipeline's simple one or the executor camera's own",
+    )
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", stream=sys.stdout)
     cfg = DataConfig(
@@ -1330,6 +1392,7 @@ def main(argv: list[str] | None = None) -> int:
         occluder_clearance=a.occluder_clearance,
         occluder_ref_height=a.occluder_ref_height,
         occluder_tries=a.occluder_tries,
+        sensor=a.sensor,
     )
     if a.sdf_samples:
         cfg.sdf_samples = a.sdf_samples
