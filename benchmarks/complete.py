@@ -50,7 +50,7 @@ from benchmarks.common import (
     steal_fraction,
     write_results,
 )
-from scgrasp.geometry import pool_depth
+from scgrasp.geometry import MASK_FILL_PX, pool_depth
 from services.complete.data import CUT_VIEW_FRACTION
 
 log = logging.getLogger(__name__)
@@ -95,12 +95,18 @@ def valid_mesh(v: np.ndarray, f: np.ndarray) -> bool:
     return len(f) >= 4 and len(v) >= 4 and bool(np.all(np.isfinite(v)))
 
 
-def observed_points(cap, target_sid: int) -> np.ndarray:
-    """(N, 3) world points of the target's valid-depth pixels in the true instance mask."""
+def observed_points(cap, target_sid: int, fill_px: float = 0) -> np.ndarray:
+    """(N, 3) world points of the target's valid-depth pixels in the true instance mask; with
+    ``fill_px`` > 0 its pixels without a depth first take the nearest one's within that many px,
+    as the segment service fills an instance's cloud (``scgrasp.geometry.fill_mask_depth``; the
+    bench passes ``MASK_FILL_PX``, 0 is the bench before session 35)."""
+    from scgrasp.geometry import fill_mask_depth
+
     cam = cap.frame.camera
     k = cam.intrinsics
-    depth = cap.frame.depth
-    sel = (cap.instance_mask == target_sid) & np.isfinite(depth) & (depth > 0)
+    mask = cap.instance_mask == target_sid
+    depth = fill_mask_depth(cap.frame.depth, mask, fill_px)
+    sel = mask & np.isfinite(depth) & (depth > 0)
     v, u = np.nonzero(sel)
     z = depth[v, u].astype(float)
     pc = np.stack([(u + 0.5 - k.cx) / k.fx * z, (v + 0.5 - k.cy) / k.fy * z, z], 1)
@@ -332,14 +338,15 @@ def bench_scenes(
         yield seed
 
 
-def bench_target(ex, seed: int):
+def bench_target(ex, seed: int, fill_px: float = MASK_FILL_PX):
     """The bench's view of the scene ``ex`` holds (built from ``seed``): (the capture, the
-    target's ``ObjectInfo``, ``POINTS`` samples of its true surface, its observed points), all
-    in the world frame."""
+    target's ``ObjectInfo``, ``POINTS`` samples of its true surface, its observed points with
+    the mask's rim filled within ``fill_px``, as the segment service fills them), all in the
+    world frame."""
     cap = ex.capture()
     target = next(o for o in cap.objects if o.is_target)
     gt_pts = surface_samples(ex.ground_truth().meshes[target.id], POINTS, seed)
-    return cap, target, gt_pts, observed_points(cap, target.segmentation_id)
+    return cap, target, gt_pts, observed_points(cap, target.segmentation_id, fill_px)
 
 
 def completion_points(vertices: np.ndarray, faces: np.ndarray, seed: int) -> np.ndarray:
@@ -430,6 +437,13 @@ def main(argv: list[str] | None = None) -> int:
         type=int,
         default=4,
         help="send the scene depth pooled NxN (as the orchestrator) for free-space carving; 0: not",
+    )
+    ap.add_argument(
+        "--mask-fill-px",
+        type=float,
+        default=MASK_FILL_PX,
+        help="the target mask's pixels without depth take the nearest depth within this many px,"
+        " as the segment service fills a cloud (0: not, the bench before session 35)",
     )
     ap.add_argument("--no-carve", action="store_true", help="no carving at all (table included)")
     ap.add_argument("--carve-guard-px", type=int, default=d.carve_guard_px)
@@ -584,7 +598,7 @@ def main(argv: list[str] | None = None) -> int:
         for cat in cats:
             completer = completers.get(cat)
             for seed in bench_scenes(ex, level, cat, a.per_category, order, skipped):
-                cap, target, gt_pts, obs_pts = bench_target(ex, seed)
+                cap, target, gt_pts, obs_pts = bench_target(ex, seed, a.mask_fill_px)
                 cam = cap.frame.camera.camera_to_world
                 row = {
                     "level": level,
@@ -706,6 +720,7 @@ def main(argv: list[str] | None = None) -> int:
             "refine_lr_categories": a.refine_lr_categories,
             "refine_queries": a.refine_queries,
             "free_space_pool": a.free_space_pool,
+            "mask_fill_px": a.mask_fill_px,
             "carve": not a.no_carve,
             "carve_guard_px": a.carve_guard_px,
             "carve_margin_m": a.carve_margin,

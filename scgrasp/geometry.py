@@ -53,6 +53,43 @@ def backproject(
     return backproject_pixels(depth, intrinsics, camera_to_world, v, u)
 
 
+#: Pixels of an object's mask without a depth, within this many px of one with a depth, take the
+#: nearest one's depth (``fill_mask_depth``).
+MASK_FILL_PX = 4
+
+
+def fill_mask_depth(
+    depth: np.ndarray, mask: np.ndarray, max_px: float = MASK_FILL_PX
+) -> np.ndarray:
+    """A copy of the (H, W) z-depth image in which every pixel of ``mask`` without a depth (NaN
+    or <= 0) within ``max_px`` of a mask pixel with one takes the depth of the nearest such pixel:
+    the RealSense SDK's hole filling ("nearest from around"), inside one object's mask only.
+
+    Why: the camera (a D435, and the executor's ``scgrasp.sensor.DepthNoise``) drops the depth of
+    up to 3 px along depth edges, and an object's silhouette is one, so its cloud loses the rim
+    that bounds it while the mask (from colour) still covers it. On the complete bench's 10 normal
+    hammer scenes, filling the rim completes at 2.12 mm, F@5 0.927 against 2.43 mm, 0.891
+    (``benchmarks/results/hammer_s35/``). SciPy's exact Euclidean distance transform finds the
+    nearest pixel; only the mask's bounding box (grown by ``max_px``) is searched.
+    """
+    out = np.array(depth, dtype=depth.dtype, copy=True)
+    valid = np.isfinite(depth) & (depth > 0)
+    if max_px <= 0 or not (mask & ~valid).any() or not (mask & valid).any():
+        return out
+    from scipy import ndimage
+
+    rr, cc = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    r = int(np.ceil(max_px))
+    r0, r1 = max(int(rr[0]) - r, 0), min(int(rr[-1]) + r + 1, depth.shape[0])
+    c0, c1 = max(int(cc[0]) - r, 0), min(int(cc[-1]) + r + 1, depth.shape[1])
+    m, v = mask[r0:r1, c0:c1], valid[r0:r1, c0:c1]
+    dist, (iy, ix) = ndimage.distance_transform_edt(~(m & v), return_indices=True)
+    hole = m & ~v & (dist <= max_px)
+    sub = out[r0:r1, c0:c1]
+    sub[hole] = depth[r0:r1, c0:c1][iy[hole], ix[hole]]
+    return out
+
+
 def backproject_pixels(
     depth: np.ndarray, intrinsics, camera_to_world: np.ndarray, v: np.ndarray, u: np.ndarray
 ) -> np.ndarray:

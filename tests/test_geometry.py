@@ -76,3 +76,30 @@ def test_observed_free_in_front_of_a_wall_only():
     near_edge = np.array([[0.0, 0.0, 0.5]]) + row10 * ey + 0.05 * ex
     assert observed_free(near_edge, depth, k, cam, 0.01)[0]
     assert not observed_free(near_edge, depth, k, cam, 0.01, guard_px=1)[0]
+
+
+def test_fill_mask_depth_fills_an_objects_rim_from_its_nearest_depth():
+    """A mask whose depth has a dropped rim (as the camera drops a silhouette's edge): each rim
+    pixel within reach takes the depth of the nearest mask pixel with one; pixels outside the
+    mask, beyond reach, and those with a depth keep theirs; the input is not changed."""
+    from scgrasp.geometry import fill_mask_depth
+
+    depth = np.full((40, 50), 1.0, np.float32)  # the table
+    mask = np.zeros((40, 50), bool)
+    mask[10:30, 10:40] = True
+    cols = np.arange(50, dtype=np.float32)
+    depth[mask] = np.broadcast_to(0.5 + 0.001 * cols, (40, 50))[mask]  # a tilted face
+    depth[10:13, 10:40] = np.nan  # 3 rows of the rim dropped
+    depth[15:30, 10:12] = np.nan  # 2 columns on the left
+    depth[0:5, 0:5] = np.nan  # outside the mask
+    before = depth.copy()
+    out = fill_mask_depth(depth, mask, 4)
+    assert np.array_equal(depth, before, equal_nan=True)
+    assert np.isfinite(out[mask]).all()
+    assert np.allclose(out[10:13, 20], depth[13, 20])  # from straight below
+    assert np.allclose(out[20, 10:12], depth[20, 12])  # from its right
+    assert np.isnan(out[0:5, 0:5]).all() and np.array_equal(out[~mask], before[~mask], True)
+    assert np.array_equal(out[mask & np.isfinite(before)], before[mask & np.isfinite(before)])
+    short = fill_mask_depth(depth, mask, 2)  # the top row is 3 px from a depth
+    assert np.isnan(short[10, 20]) and np.isfinite(short[11, 20])
+    assert np.array_equal(fill_mask_depth(depth, mask, 0), before, equal_nan=True)

@@ -7,8 +7,9 @@ For each shape of one category this module
    with a random turn about vertical, or (a fraction of views) in a fully random rotation;
 2. places a virtual D435-like camera 0.5-0.9 m away at 20-60 degrees elevation looking at the
    shape, raycasts a depth image with Open3D ``RaycastingScene`` (640x480, fx=fy=615), adds
-   z-dependent Gaussian depth noise and edge / grazing-angle dropouts and back-projects the object
-   pixels to a partial cloud in the world frame (table plane z=0, +z up);
+   z-dependent Gaussian depth noise and edge / grazing-angle dropouts (or, with
+   ``DataConfig.sensor`` "executor", the executor camera's own noise model) and back-projects the
+   object pixels to a partial cloud in the world frame (table plane z=0, +z up);
 3. occludes the view as clutter does (a box or cylinder standing on the table between the camera
    and the shape, clear of its bounding circle or of its footprint, or a straight image-space cut
    of the mask), removing 0-60% of the visible pixels, and records the visible fraction;
@@ -142,9 +143,9 @@ class DataConfig:
     random_rotation_fraction: float = 0.2
     # sensor model: "simple" (the committed datasets) = the four knobs below; "executor" = the
     # executor camera's own noise (``scgrasp.sensor.DepthNoise``) on the view's depth image with
-    # the table and the occluder in it: pixels up to 3 px from every depth edge dropped at 70%,
-    # where "simple" drops half of the mask's 1-px rim (the bench's normal hammers lose 0.855 of
-    # their pixels' depth against ~0.95)
+    # the table and the occluder in it: pixels up to 0-3 px (a smooth random width) from every
+    # depth edge dropped at 70%, where "simple" drops half of the mask's 1-px rim (the bench's
+    # normal hammers keep 0.51 / 0.60 / 0.92 of their pixels 1 / 2 / 3 px inside the rim)
     sensor: str = "simple"
     # sensor noise: sigma_z = depth_sigma_07 * (z / 0.7)^2, divided by max(|cos(incidence)|, 0.3)
     depth_sigma_07: float = 0.0015

@@ -55,7 +55,7 @@ from skimage.feature import peak_local_max
 from skimage.morphology import convex_hull_image
 from skimage.segmentation import watershed
 
-from scgrasp.geometry import pixels_of
+from scgrasp.geometry import MASK_FILL_PX, backproject_pixels, fill_mask_depth, pixels_of
 from scgrasp.objects.model import CATEGORIES
 from scgrasp.types import Camera, CameraIntrinsics, RGBDFrame
 from services.segment.grounding import linear_to_lab, srgb_to_lab
@@ -141,6 +141,9 @@ class GeometricParams:
         min_object_area: final regions smaller than this are not proposed.
         fill_iterations: pixel rings of missing or near-table pixels that regions may grow into.
         fill_color: a pixel joins a growing region below this Lab distance to its colour.
+        mask_fill_px: a proposal's mask pixels without depth take the nearest mask pixel's depth
+            within this many px (``scgrasp.geometry.fill_mask_depth``: the camera drops the
+            depth along a silhouette's rim; 0: not).
         outlier_radius: cloud points with fewer than ``outlier_neighbors`` within this radius are
             removed.
         outlier_neighbors: see ``outlier_radius``.
@@ -165,6 +168,7 @@ class GeometricParams:
     min_object_area: int = 40
     fill_iterations: int = 4
     fill_color: float = 22.0
+    mask_fill_px: float = MASK_FILL_PX
     outlier_radius: float = 0.01
     outlier_neighbors: int = 4
 
@@ -882,6 +886,19 @@ def make_proposal(
     # boolean-mask gathers (row-major, the order of np.nonzero(mask)), cheaper than fancy ones
     pw = points[mask]
     good = np.all(np.isfinite(pw), axis=1)
+    if p.mask_fill_px > 0 and not good.all():
+        # the mask's pixels without depth (a silhouette's rim, which the camera drops) take the
+        # nearest mask pixel's depth (``fill_mask_depth``)
+        filled = fill_mask_depth(frame.depth, mask, p.mask_fill_px)
+        vv, uu = np.nonzero(mask)
+        bad = np.flatnonzero(~good)
+        z = filled[vv[bad], uu[bad]]
+        ok = np.isfinite(z) & (z > 0)
+        cam = frame.camera
+        pw[bad[ok]] = backproject_pixels(
+            filled, cam.intrinsics, cam.camera_to_world, vv[bad[ok]], uu[bad[ok]]
+        )
+        good = np.all(np.isfinite(pw), axis=1)
     pw, cols = pw[good], frame.rgb[mask][good]
     if len(pw) < 5:
         return None
