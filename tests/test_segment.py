@@ -393,3 +393,28 @@ def test_neck_split_needs_two_wide_blobs_and_seen_empty_notches():
     )
     apart = cloud(lambda x, y: ((x + 0.06) ** 2 + y**2 < r**2) | ((x - 0.06) ** 2 + y**2 < r**2))
     assert split(hammer) == 0 and split(bottle) == 0 and split(apart) == 0
+
+
+def test_a_proposals_cloud_gets_its_masks_rim_back(scenes):
+    """Normal clutter with depth noise: the camera drops the depth along every silhouette, so an
+    instance's mask covers pixels without depth. With ``mask_fill_px`` (default 4) they take the
+    nearest mask pixel's depth: the same masks, clouds with more points, each new point next to
+    the object's own observed ones (within 1 cm); 0 gives the clouds without them."""
+    from dataclasses import replace
+
+    from scipy.spatial import cKDTree
+
+    from services.segment.backends import GeometricBackend, GeometricParams
+
+    frame = _frame(scenes["B"][1])
+    filled = GeometricBackend().propose(frame)
+    plain = GeometricBackend(replace(GeometricParams(), mask_fill_px=0)).propose(frame)
+    assert len(filled) == len(plain) > 0
+    gains = []
+    for f, p in zip(filled, plain, strict=True):
+        assert np.array_equal(f.mask, p.mask)
+        assert len(f.points) >= len(p.points) and len(f.colors) == len(f.points)
+        d = cKDTree(p.points).query(f.points)[0]
+        assert d.max() < 0.01
+        gains.append(len(f.points) / len(p.points))
+    assert max(gains) > 1.05, gains

@@ -71,7 +71,8 @@ class Proposal:
     Attributes:
         mask: (H, W) bool.
         box: (x0, y0, x1, y1) pixel box, half-open.
-        points: (N, 3) float32 world points of the mask's valid depth, outliers removed.
+        points: (N, 3) float32 world points of the mask's valid depth (its pixels without one
+            filled from the nearest within ``GeometricParams.mask_fill_px``), outliers removed.
         colors: (N, 3) uint8 colours of ``points``.
         lab: (3,) float Lab robust colour (median over the mask).
         lab_parts: (K, 3) Lab medians of the colour parts (a hammer's handle and head), K >= 1.
