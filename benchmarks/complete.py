@@ -97,9 +97,9 @@ def valid_mesh(v: np.ndarray, f: np.ndarray) -> bool:
 
 def observed_points(cap, target_sid: int, fill_px: float = 0) -> np.ndarray:
     """(N, 3) world points of the target's valid-depth pixels in the true instance mask; with
-    ``fill_px`` > 0 its pixels without a depth first take the nearest one's within that many px,
-    as the segment service fills an instance's cloud (``scgrasp.geometry.fill_mask_depth``; the
-    bench passes ``MASK_FILL_PX``, 0 is the bench before session 35)."""
+    ``fill_px`` > 0 its pixels without a depth within that many px of one first get a depth
+    from it, as the segment service can fill an instance's cloud
+    (``scgrasp.geometry.fill_mask_depth``; 0: not, the default and the bench's)."""
     from scgrasp.geometry import fill_mask_depth
 
     cam = cap.frame.camera
@@ -341,8 +341,8 @@ def bench_scenes(
 def bench_target(ex, seed: int, fill_px: float = MASK_FILL_PX):
     """The bench's view of the scene ``ex`` holds (built from ``seed``): (the capture, the
     target's ``ObjectInfo``, ``POINTS`` samples of its true surface, its observed points with
-    the mask's rim filled within ``fill_px``, as the segment service fills them), all in the
-    world frame."""
+    the mask's rim filled within ``fill_px`` as ``GeometricParams.mask_fill_px`` fills them),
+    all in the world frame."""
     cap = ex.capture()
     target = next(o for o in cap.objects if o.is_target)
     gt_pts = surface_samples(ex.ground_truth().meshes[target.id], POINTS, seed)
@@ -442,8 +442,8 @@ def main(argv: list[str] | None = None) -> int:
         "--mask-fill-px",
         type=float,
         default=MASK_FILL_PX,
-        help="the target mask's pixels without depth take the nearest depth within this many px,"
-        " as the segment service fills a cloud (0: not, the bench before session 35)",
+        help="the target mask's pixels without depth within this many px of one get a depth from"
+        " it, as the segment service's mask_fill_px fills a cloud (0: not, the default)",
     )
     ap.add_argument("--no-carve", action="store_true", help="no carving at all (table included)")
     ap.add_argument("--carve-guard-px", type=int, default=d.carve_guard_px)

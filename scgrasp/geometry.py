@@ -53,27 +53,28 @@ def backproject(
     return backproject_pixels(depth, intrinsics, camera_to_world, v, u)
 
 
-#: Pixels of an object's mask without a depth, within this many px of one with a depth, take the
-#: nearest one's depth (``fill_mask_depth``).
-MASK_FILL_PX = 4
+#: The default reach of ``fill_mask_depth`` where the segment service and the complete bench use
+#: it: 0 = off. At 4 px it helped the hammers and bottles and hurt the boxes (nearest depth) or
+#: the bowls (fitted plane) on the complete bench (``benchmarks/results/hammer_s35/``).
+MASK_FILL_PX = 0
 
 
 def fill_mask_depth(
-    depth: np.ndarray, mask: np.ndarray, max_px: float = MASK_FILL_PX, window: int = 7
+    depth: np.ndarray, mask: np.ndarray, max_px: float = MASK_FILL_PX
 ) -> np.ndarray:
     """A copy of the (H, W) z-depth image in which every pixel of ``mask`` without a depth (NaN
-    or <= 0) within ``max_px`` of a mask pixel with one gets a depth from that nearest pixel's
-    neighbourhood: the plane fitted (least squares) to the inverse depths of the mask pixels
-    with a depth in the ``window`` x ``window`` pixels around it, which is exact for a flat face
-    (1 / z of a plane is affine in the pixel coordinates), evaluated at the hole; the nearest
-    pixel's own depth where fewer than 6 pixels or a line of them fix no plane, or the plane
-    gives no positive depth. Inside one object's mask only.
+    or <= 0) within ``max_px`` of a mask pixel with one takes the depth of the nearest such pixel:
+    the RealSense SDK's hole filling ("nearest from around"), inside one object's mask only.
 
     Why: the camera (a D435, and the executor's ``scgrasp.sensor.DepthNoise``) drops the depth of
     up to 3 px along depth edges, and an object's silhouette is one, so its cloud loses the rim
-    that bounds it while the mask (from colour) still covers it (``benchmarks/results/
-    hammer_s35/``). SciPy's exact Euclidean distance transform finds the nearest pixel and box
-    filters the windows' moments; only the mask's bounding box (grown by ``max_px``) is searched.
+    that bounds it while the mask (from colour) still covers it. On the complete bench's 10 normal
+    hammer scenes, filling the rim completes at 2.12 mm, F@5 0.927 against 2.43 mm, 0.891, but a
+    box's rim pixels across an edge land off its faces (normal box 2.18 -> 2.54 mm), and a plane
+    fitted around the nearest pixel instead spoilt the bowls' thin rims (2.23 -> 3.09 mm;
+    ``benchmarks/results/hammer_s35/``), so it is off by default (``MASK_FILL_PX``). SciPy's
+    exact Euclidean distance transform finds the nearest pixel; only the mask's bounding box
+    (grown by ``max_px``) is searched.
     """
     out = np.array(depth, dtype=depth.dtype, copy=True)
     valid = np.isfinite(depth) & (depth > 0)
@@ -82,43 +83,14 @@ def fill_mask_depth(
     from scipy import ndimage
 
     rr, cc = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-    r = int(np.ceil(max_px)) + window
+    r = int(np.ceil(max_px))
     r0, r1 = max(int(rr[0]) - r, 0), min(int(rr[-1]) + r + 1, depth.shape[0])
     c0, c1 = max(int(cc[0]) - r, 0), min(int(cc[-1]) + r + 1, depth.shape[1])
-    d = np.asarray(depth[r0:r1, c0:c1], dtype=np.float64)
-    have = mask[r0:r1, c0:c1] & valid[r0:r1, c0:c1]
-    dist, (iy, ix) = ndimage.distance_transform_edt(~have, return_indices=True)
-    hy, hx = np.nonzero(mask[r0:r1, c0:c1] & ~valid[r0:r1, c0:c1] & (dist <= max_px))
-    ny, nx = iy[hy, hx], ix[hy, hx]
-    z = d[ny, nx]  # the nearest pixel's depth: the fallback
-    # window sums of the valid pixels' coordinates (relative to the window's centre) and 1 / z
-    w = np.where(have, 1.0 / np.where(have, d, 1.0), 0.0)
-    k = np.ones((window, window))
-    off = np.arange(window, dtype=np.float64) - window // 2
-    ku, kv = np.broadcast_to(off, (window, window)), np.broadcast_to(off[:, None], (window, window))
-    h = have.astype(np.float64)
-
-    def at(x: np.ndarray, kern: np.ndarray) -> np.ndarray:
-        # correlate puts kern[i, j] on pixel (y + i - c, x + j - c): offsets relative to (y, x)
-        return ndimage.correlate(x, kern, mode="constant")[ny, nx]
-
-    n = at(h, k)
-    su, sv = at(h, ku), at(h, kv)
-    suu, svv, suv = at(h, ku * ku), at(h, kv * kv), at(h, ku * kv)
-    sw, suw, svw = at(w, k), at(w, ku), at(w, kv)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        mu, mv, mw = su / n, sv / n, sw / n
-        cuu, cvv, cuv = suu / n - mu * mu, svv / n - mv * mv, suv / n - mu * mv
-        cuw, cvw = suw / n - mu * mw, svw / n - mv * mw
-        det = cuu * cvv - cuv * cuv
-        b = (cuw * cvv - cvw * cuv) / det
-        c = (cvw * cuu - cuw * cuv) / det
-        # the hole's offset from its nearest pixel, the window's centre
-        wh = mw + b * (hx - nx - mu) + c * (hy - ny - mv)
-        plane = (n >= 6) & (det > 0.25) & (wh > 0)
-        z = np.where(plane, 1.0 / np.where(plane, wh, 1.0), z)
+    m, v = mask[r0:r1, c0:c1], valid[r0:r1, c0:c1]
+    dist, (iy, ix) = ndimage.distance_transform_edt(~(m & v), return_indices=True)
+    hole = m & ~v & (dist <= max_px)
     sub = out[r0:r1, c0:c1]
-    sub[hy, hx] = z
+    sub[hole] = depth[r0:r1, c0:c1][iy[hole], ix[hole]]
     return out
 
 

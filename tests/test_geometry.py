@@ -78,20 +78,17 @@ def test_observed_free_in_front_of_a_wall_only():
     assert not observed_free(near_edge, depth, k, cam, 0.01, guard_px=1)[0]
 
 
-def test_fill_mask_depth_extends_an_objects_faces_over_its_dropped_rim():
-    """A mask whose depth has a dropped rim (as the camera drops a silhouette's edge) on a tilted
-    flat face: each rim pixel within reach gets the face's own depth (1 / z of a plane is affine
-    in the pixel coordinates, so the fitted plane extends it exactly), where the nearest pixel's
-    depth would be off; pixels outside the mask, beyond reach, and those with a depth keep
-    theirs; the input is not changed. A mask too thin for a plane takes the nearest depth."""
+def test_fill_mask_depth_fills_an_objects_rim_from_its_nearest_depth():
+    """A mask whose depth has a dropped rim (as the camera drops a silhouette's edge): each rim
+    pixel within reach takes the depth of the nearest mask pixel with one; pixels outside the
+    mask, beyond reach, and those with a depth keep theirs; the input is not changed."""
     from scgrasp.geometry import fill_mask_depth
 
     depth = np.full((40, 50), 1.0, np.float32)  # the table
     mask = np.zeros((40, 50), bool)
     mask[10:30, 10:40] = True
-    cols = np.arange(50, dtype=np.float64)
-    face = np.broadcast_to(1.0 / (2.0 - 0.004 * cols), (40, 50)).astype(np.float32)
-    depth[mask] = face[mask]
+    cols = np.arange(50, dtype=np.float32)
+    depth[mask] = np.broadcast_to(0.5 + 0.001 * cols, (40, 50))[mask]  # a tilted face
     depth[10:13, 10:40] = np.nan  # 3 rows of the rim dropped
     depth[15:30, 10:12] = np.nan  # 2 columns on the left
     depth[0:5, 0:5] = np.nan  # outside the mask
@@ -99,15 +96,10 @@ def test_fill_mask_depth_extends_an_objects_faces_over_its_dropped_rim():
     out = fill_mask_depth(depth, mask, 4)
     assert np.array_equal(depth, before, equal_nan=True)
     assert np.isfinite(out[mask]).all()
-    assert np.allclose(out[mask], face[mask], rtol=0, atol=2e-6)
-    assert abs(face[20, 10] - face[20, 12]) > 1e-3  # what the nearest depth would have given
+    assert np.allclose(out[10:13, 20], depth[13, 20])  # from straight below
+    assert np.allclose(out[20, 10:12], depth[20, 12])  # from its right
     assert np.isnan(out[0:5, 0:5]).all() and np.array_equal(out[~mask], before[~mask], True)
     assert np.array_equal(out[mask & np.isfinite(before)], before[mask & np.isfinite(before)])
     short = fill_mask_depth(depth, mask, 2)  # the top row is 3 px from a depth
     assert np.isnan(short[10, 20]) and np.isfinite(short[11, 20])
     assert np.array_equal(fill_mask_depth(depth, mask, 0), before, equal_nan=True)
-    line = np.zeros_like(mask)
-    line[20, 5:45] = True  # one row: no plane
-    d1 = np.where(line, 0.7, np.nan).astype(np.float32)
-    d1[20, 5:8] = np.nan
-    assert np.allclose(fill_mask_depth(d1, line, 4)[20, 5:8], 0.7)

@@ -397,9 +397,9 @@ def test_neck_split_needs_two_wide_blobs_and_seen_empty_notches():
 
 def test_a_proposals_cloud_gets_its_masks_rim_back(scenes):
     """Normal clutter with depth noise: the camera drops the depth along every silhouette, so an
-    instance's mask covers pixels without depth. With ``mask_fill_px`` (default 4) they take the
-    nearest mask pixel's depth: the same masks, clouds with more points, each new point next to
-    the object's own observed ones (within 1 cm); 0 gives the clouds without them."""
+    instance's mask covers pixels without depth. With ``mask_fill_px`` 4 (the default is 0, off)
+    they get a depth from their nearest mask pixel's: the same masks, clouds with more points,
+    each new point next to the object's own observed ones (within 1 cm)."""
     from dataclasses import replace
 
     from scipy.spatial import cKDTree
@@ -407,8 +407,9 @@ def test_a_proposals_cloud_gets_its_masks_rim_back(scenes):
     from services.segment.backends import GeometricBackend, GeometricParams
 
     frame = _frame(scenes["B"][1])
-    filled = GeometricBackend().propose(frame)
-    plain = GeometricBackend(replace(GeometricParams(), mask_fill_px=0)).propose(frame)
+    assert GeometricParams().mask_fill_px == 0
+    filled = GeometricBackend(replace(GeometricParams(), mask_fill_px=4)).propose(frame)
+    plain = GeometricBackend().propose(frame)
     assert len(filled) == len(plain) > 0
     gains = []
     for f, p in zip(filled, plain, strict=True):

@@ -142,9 +142,9 @@ class GeometricParams:
         min_object_area: final regions smaller than this are not proposed.
         fill_iterations: pixel rings of missing or near-table pixels that regions may grow into.
         fill_color: a pixel joins a growing region below this Lab distance to its colour.
-        mask_fill_px: a proposal's mask pixels without depth take the nearest mask pixel's depth
-            within this many px (``scgrasp.geometry.fill_mask_depth``: the camera drops the
-            depth along a silhouette's rim; 0: not).
+        mask_fill_px: a proposal's mask pixels without depth within this many px of one with
+            a depth get one from it (``scgrasp.geometry.fill_mask_depth``: the camera drops the
+            depth along a silhouette's rim); 0 (the default): not.
         outlier_radius: cloud points with fewer than ``outlier_neighbors`` within this radius are
             removed.
         outlier_neighbors: see ``outlier_radius``.
