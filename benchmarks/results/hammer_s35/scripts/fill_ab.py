@@ -42,8 +42,11 @@ def farthest_fill(depth: np.ndarray, mask: np.ndarray, r: float) -> np.ndarray:
     return out
 
 
-def main() -> None:
-    cat, n, r = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+def compare(cat: str, n: int, fills: dict, depth_too: tuple = ()) -> None:
+    """Complete the bench's first ``n`` normal scenes of ``cat`` from each fill's observed points
+    (``fills``: name -> fn(depth, mask) -> depth, or None for the depth as captured) and print
+    each scene's and the mean Chamfer (mm), F@5 and point count; the fills named in
+    ``depth_too`` also send the filled depth as the scene depth (free space)."""
     torch.set_num_threads(1)
     registry = ModelRegistry(str(DEFAULT_CHECKPOINTS), max_loaded=1, config=InferenceConfig())
     completer = registry.get(cat)
@@ -58,16 +61,10 @@ def main() -> None:
         mask = cap.instance_mask == target.segmentation_id
         raw = cap.frame.depth.copy()
         line = [str(seed)]
-        for name in ("as_taken", "nearest", "farthest", "nearest_depth_too"):
-            if name == "as_taken":
-                d = raw
-            elif name == "farthest":
-                d = farthest_fill(raw, mask, r)
-            else:
-                d = fill_mask_depth(raw, mask, r)
-            cap.frame.depth[...] = d
+        for name, fill in fills.items():
+            cap.frame.depth[...] = raw if fill is None else fill(raw, mask)
             obs = observed_points(cap, target.segmentation_id)
-            if name != "nearest_depth_too":
+            if name not in depth_too:
                 cap.frame.depth[...] = raw  # free space from the depth as captured
             res = completer.complete([bench_observation(cap, obs, seed, 4, 4)])[0]
             cap.frame.depth[...] = raw
@@ -75,10 +72,21 @@ def main() -> None:
             acc.setdefault(name, []).append((m["ch"], m["f"], len(obs)))
             line.append(f"{name} {len(obs)} {m['ch']:.2f}/{m['f']:.3f}")
         print(" | ".join(line), flush=True)
-    print(f"{cat}, {n} normal scenes, fill within {r} px: mean Chamfer mm, F@5, points")
+    print(f"{cat}, {n} normal scenes: mean Chamfer mm, F@5, points")
     for name, v in acc.items():
         ch, f, k = np.mean(v, axis=0)
         print(f"  {name:18s} {ch:.3f}  {f:.4f}  {k:.0f}")
+
+
+def main() -> None:
+    cat, n, r = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+    fills = {
+        "as_taken": None,
+        "nearest": lambda d, m: fill_mask_depth(d, m, r),
+        "farthest": lambda d, m: farthest_fill(d, m, r),
+        "nearest_depth_too": lambda d, m: fill_mask_depth(d, m, r),
+    }
+    compare(cat, n, fills, depth_too=("nearest_depth_too",))
 
 
 if __name__ == "__main__":

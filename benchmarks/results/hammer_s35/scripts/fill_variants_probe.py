@@ -10,25 +10,12 @@ of the 7 x 7 pixels around the nearest pixel, used only within 5 mm of the neare
 import sys
 
 import numpy as np
-import torch
 from scipy import ndimage
 
-from benchmarks.complete import (
-    POINTS,
-    bench_observation,
-    bench_scenes,
-    completion_points,
-    observed_points,
-    surface_samples,
-)
 from scgrasp.geometry import fill_mask_depth
-from services.complete.inference import InferenceConfig
-from services.complete.registry import DEFAULT_CHECKPOINTS, ModelRegistry
-from services.executor.config import ExecutorConfig
-from services.executor.core import Executor
 
-sys.path.insert(0, "benchmarks/results/hammer_s31/scripts")
-from oracle import metrics
+sys.path.insert(0, "benchmarks/results/hammer_s35/scripts")
+from fill_ab import compare
 
 
 def plane_fill(depth, mask, max_px, window=7, guard=None):
@@ -71,33 +58,14 @@ def plane_fill(depth, mask, max_px, window=7, guard=None):
     return out
 
 
-cat, n = sys.argv[1], int(sys.argv[2])
-torch.set_num_threads(1)
-completer = ModelRegistry(str(DEFAULT_CHECKPOINTS), max_loaded=1, config=InferenceConfig()).get(cat)
-ex = Executor(ExecutorConfig(split="test"))
-ex.warm_up()
-V = {
-    "none": None,
-    "nearest2": lambda d, m: fill_mask_depth(d, m, 2),
-    "plane_guard5mm": lambda d, m: plane_fill(d, m, 4, guard=0.005),
-}
-acc = {}
-for seed in bench_scenes(ex, "normal", cat, n):
-    ex._state.captures = 0
-    cap = ex.capture()
-    target = next(o for o in cap.objects if o.is_target)
-    gt = surface_samples(ex.ground_truth().meshes[target.id], POINTS, seed)
-    mask = cap.instance_mask == target.segmentation_id
-    raw = cap.frame.depth.copy()
-    line = [str(seed)]
-    for name, f in V.items():
-        cap.frame.depth[...] = raw if f is None else f(raw, mask)
-        obs = observed_points(cap, target.segmentation_id)
-        cap.frame.depth[...] = raw
-        res = completer.complete([bench_observation(cap, obs, seed, 4, 4)])[0]
-        m = metrics(completion_points(res.vertices, res.faces, seed), gt)
-        acc.setdefault(name, []).append((m["ch"], m["f"]))
-        line.append(f"{name} {m['ch']:.2f}/{m['f']:.3f}")
-    print(" | ".join(line), flush=True)
-for k, v in acc.items():
-    print(cat, k, np.mean(v, 0).round(4))
+def main() -> None:
+    fills = {
+        "none": None,
+        "nearest2": lambda d, m: fill_mask_depth(d, m, 2),
+        "plane_guard5mm": lambda d, m: plane_fill(d, m, 4, guard=0.005),
+    }
+    compare(sys.argv[1], int(sys.argv[2]), fills)
+
+
+if __name__ == "__main__":
+    main()
