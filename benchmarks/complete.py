@@ -50,7 +50,7 @@ from benchmarks.common import (
     steal_fraction,
     write_results,
 )
-from scgrasp.geometry import MASK_FILL_PX, pool_depth
+from scgrasp.geometry import RIM_FILL_PX, mask_rim_points, pool_depth
 from services.complete.data import CUT_VIEW_FRACTION
 
 log = logging.getLogger(__name__)
@@ -95,23 +95,28 @@ def valid_mesh(v: np.ndarray, f: np.ndarray) -> bool:
     return len(f) >= 4 and len(v) >= 4 and bool(np.all(np.isfinite(v)))
 
 
-def observed_points(cap, target_sid: int, fill_px: float = 0) -> np.ndarray:
-    """(N, 3) world points of the target's valid-depth pixels in the true instance mask; with
-    ``fill_px`` > 0 its pixels without a depth within that many px of one first get a depth
-    from it, as the segment service can fill an instance's cloud
-    (``scgrasp.geometry.fill_mask_depth``; 0: not, the default and the bench's)."""
-    from scgrasp.geometry import fill_mask_depth
-
+def observed_points(cap, target_sid: int) -> np.ndarray:
+    """(N, 3) world points of the target's valid-depth pixels in the true instance mask."""
     cam = cap.frame.camera
     k = cam.intrinsics
     mask = cap.instance_mask == target_sid
-    depth = fill_mask_depth(cap.frame.depth, mask, fill_px)
-    sel = mask & np.isfinite(depth) & (depth > 0)
+    sel = mask & np.isfinite(cap.frame.depth) & (cap.frame.depth > 0)
     v, u = np.nonzero(sel)
-    z = depth[v, u].astype(float)
+    z = cap.frame.depth[v, u].astype(float)
     pc = np.stack([(u + 0.5 - k.cx) / k.fx * z, (v + 0.5 - k.cy) / k.fy * z, z], 1)
     m = cam.camera_to_world
     return pc @ m[:3, :3].T + m[:3, 3]
+
+
+def observed_rim(cap, target_sid: int, fill_px: float = RIM_FILL_PX) -> np.ndarray:
+    """(M, 3) world points of the target's rim that the camera dropped (its true mask's pixels
+    without depth within ``fill_px`` of one with it, at the nearest such depth), as the segment
+    service sends them (``Instance.rim``; ``scgrasp.geometry.mask_rim_points``); 0: none."""
+    cam = cap.frame.camera
+    mask = cap.instance_mask == target_sid
+    return mask_rim_points(
+        cap.frame.depth, mask, cam.intrinsics, cam.camera_to_world, fill_px
+    ).reshape(-1, 3)
 
 
 # --------------------------------------------------------------------------- baselines
@@ -338,15 +343,14 @@ def bench_scenes(
         yield seed
 
 
-def bench_target(ex, seed: int, fill_px: float = MASK_FILL_PX):
+def bench_target(ex, seed: int):
     """The bench's view of the scene ``ex`` holds (built from ``seed``): (the capture, the
-    target's ``ObjectInfo``, ``POINTS`` samples of its true surface, its observed points with
-    the mask's rim filled within ``fill_px`` as ``GeometricParams.mask_fill_px`` fills them),
-    all in the world frame."""
+    target's ``ObjectInfo``, ``POINTS`` samples of its true surface, its observed points), all
+    in the world frame (its dropped rim: ``observed_rim``)."""
     cap = ex.capture()
     target = next(o for o in cap.objects if o.is_target)
     gt_pts = surface_samples(ex.ground_truth().meshes[target.id], POINTS, seed)
-    return cap, target, gt_pts, observed_points(cap, target.segmentation_id, fill_px)
+    return cap, target, gt_pts, observed_points(cap, target.segmentation_id)
 
 
 def completion_points(vertices: np.ndarray, faces: np.ndarray, seed: int) -> np.ndarray:
@@ -354,10 +358,13 @@ def completion_points(vertices: np.ndarray, faces: np.ndarray, seed: int) -> np.
     return surface_samples(trimesh.Trimesh(vertices, faces, process=False), POINTS, seed + 3)
 
 
-def bench_observation(cap, points: np.ndarray, seed: int, hypotheses: int = 4, pool: int = 4):
+def bench_observation(
+    cap, points: np.ndarray, seed: int, hypotheses: int = 4, pool: int = 4, rim=None
+):
     """The ``Observation`` the bench completes from a capture: the observed points, the camera,
-    ``hypotheses`` hypotheses from ``seed``, and the scene depth pooled ``pool`` x ``pool`` as the
-    orchestrator sends it (0: no depth, so no free-space carving)."""
+    ``hypotheses`` hypotheses from ``seed``, the scene depth pooled ``pool`` x ``pool`` as the
+    orchestrator sends it (0: no depth, so no free-space carving), and the dropped ``rim``
+    (``observed_rim``; None: none)."""
     from services.complete.inference import Observation
 
     return Observation(
@@ -367,6 +374,7 @@ def bench_observation(cap, points: np.ndarray, seed: int, hypotheses: int = 4, p
         seed=seed,
         depth=pool_depth(cap.frame.depth, pool) if pool else None,
         intrinsics=cap.frame.camera.intrinsics,
+        rim=rim,
     )
 
 
@@ -439,11 +447,16 @@ def main(argv: list[str] | None = None) -> int:
         help="send the scene depth pooled NxN (as the orchestrator) for free-space carving; 0: not",
     )
     ap.add_argument(
-        "--mask-fill-px",
+        "--rim-px",
         type=float,
-        default=MASK_FILL_PX,
-        help="the target mask's pixels without depth within this many px of one get a depth from"
-        " it, as the segment service's mask_fill_px fills a cloud (0: not, the default)",
+        default=RIM_FILL_PX,
+        help="each item's rim: the target mask's pixels without depth within this many px of one"
+        " with it, as the segment service's rim_fill_px (0: none)",
+    )
+    ap.add_argument(
+        "--rim-categories",
+        default=",".join(d.rim_categories),
+        help="categories whose observation takes the rim points, baselines too ('': none)",
     )
     ap.add_argument("--no-carve", action="store_true", help="no carving at all (table included)")
     ap.add_argument("--carve-guard-px", type=int, default=d.carve_guard_px)
@@ -539,6 +552,7 @@ def main(argv: list[str] | None = None) -> int:
             seen_empty_scale=a.seen_empty_scale,
             sdf_precision=a.sdf_precision,
             cuboid_categories=tuple(c for c in a.cuboid_categories.split(",") if c),
+            rim_categories=tuple(c for c in a.rim_categories.split(",") if c),
         ),
     )
     have = set(registry.categories()) & set(cats)
@@ -598,7 +612,12 @@ def main(argv: list[str] | None = None) -> int:
         for cat in cats:
             completer = completers.get(cat)
             for seed in bench_scenes(ex, level, cat, a.per_category, order, skipped):
-                cap, target, gt_pts, obs_pts = bench_target(ex, seed, a.mask_fill_px)
+                cap, target, gt_pts, obs_pts = bench_target(ex, seed)
+                rim = observed_rim(cap, target.segmentation_id, a.rim_px)
+                # what the model sees (its category takes the rim or not), the baselines too
+                seen = obs_pts
+                if cat in a.rim_categories.split(","):
+                    seen = np.concatenate([obs_pts, rim])
                 cam = cap.frame.camera.camera_to_world
                 row = {
                     "level": level,
@@ -607,29 +626,32 @@ def main(argv: list[str] | None = None) -> int:
                     "object": target.name,
                     "visible_fraction": target.visible_fraction,
                     "observed_points": len(obs_pts),
+                    "rim_points": len(rim),
                 }
                 if len(obs_pts) < 32:
                     row["note"] = "fewer than 32 observed points"
                     row["success"] = False if completer else None
                     rows.append(row)
                     continue
-                row["chamfer_partial_mm"], row["fscore_partial"] = chamfer_fscore(obs_pts, gt_pts)
+                row["chamfer_partial_mm"], row["fscore_partial"] = chamfer_fscore(seen, gt_pts)
                 row["gt_outside_cube"] = outside_cube(
                     gt_pts,
-                    obs_pts,
+                    seen,
                     cam[:3, 3],
                     model_cube(completer, cat),
                     completer.model.cfg.canonical_yaw if completer else "camera",
                 )
-                tm = place_template(templates[cat], obs_pts, cam[:3, 3], seed)
+                tm = place_template(templates[cat], seen, cam[:3, 3], seed)
                 tp = surface_samples(tm, POINTS, seed + 1)
                 row["chamfer_template_mm"], row["fscore_template"] = chamfer_fscore(tp, gt_pts)
-                mh = mirror_hull(obs_pts, cam[:3, 3])
+                mh = mirror_hull(seen, cam[:3, 3])
                 mp = surface_samples(mh, POINTS, seed + 2)
                 row["chamfer_mirror_mm"], row["fscore_mirror"] = chamfer_fscore(mp, gt_pts)
                 pred_pts = None
                 if completer is not None:
-                    o = bench_observation(cap, obs_pts, seed, a.hypotheses, a.free_space_pool)
+                    o = bench_observation(
+                        cap, obs_pts, seed, a.hypotheses, a.free_space_pool, rim=rim
+                    )
                     batch_obs.setdefault(cat, []).append(o)
                     if paired and len(latency) % 2 == 1:  # the baseline first every other time
                         t0 = time.perf_counter()
@@ -656,7 +678,7 @@ def main(argv: list[str] | None = None) -> int:
                 if (level, cat) not in examples:
                     rel = cam[:3, 3] - gt_pts.mean(0)
                     examples[(level, cat)] = {
-                        "input": obs_pts,
+                        "input": seen,
                         "completion": pred_pts,
                         "ground truth": gt_pts,
                         "azim": float(np.degrees(np.arctan2(rel[1], rel[0]))),
@@ -667,7 +689,7 @@ def main(argv: list[str] | None = None) -> int:
                     level,
                     cat,
                     seed,
-                    len(obs_pts),
+                    len(seen),
                     f"{row['chamfer_mm']:.1f}" if "chamfer_mm" in row else "-",
                     row["chamfer_partial_mm"],
                     row["chamfer_template_mm"],
@@ -720,7 +742,8 @@ def main(argv: list[str] | None = None) -> int:
             "refine_lr_categories": a.refine_lr_categories,
             "refine_queries": a.refine_queries,
             "free_space_pool": a.free_space_pool,
-            "mask_fill_px": a.mask_fill_px,
+            "rim_px": a.rim_px,
+            "rim_categories": a.rim_categories,
             "carve": not a.no_carve,
             "carve_guard_px": a.carve_guard_px,
             "carve_margin_m": a.carve_margin,

@@ -312,6 +312,7 @@ class Pipeline:
             t = time.monotonic()
             citem = complete_pb2.CompleteItem(
                 partial=inst.cloud,
+                rim=inst.rim,
                 camera=request.frame.camera,
                 table=table,
                 num_hypotheses=opts.num_hypotheses,

@@ -53,15 +53,14 @@ def backproject(
     return backproject_pixels(depth, intrinsics, camera_to_world, v, u)
 
 
-#: The default reach of ``fill_mask_depth`` where the segment service and the complete bench use
-#: it: 0 = off. At 4 px it helped the hammers and bottles and hurt the boxes (nearest depth) or
-#: the bowls (fitted plane) on the complete bench (``benchmarks/results/hammer_s35/``).
-MASK_FILL_PX = 0
+#: The reach of ``fill_mask_depth`` where the segment service fills an instance's rim points
+#: (``mask_rim_points``; sent apart from its cloud, and used by the complete service only for
+#: the categories it helps: ``InferenceConfig.rim_categories``). At 4 px, merged into every
+#: cloud, it helped the hammers and bottles and hurt the boxes (``benchmarks/results/hammer_s35/``).
+RIM_FILL_PX = 4
 
 
-def fill_mask_depth(
-    depth: np.ndarray, mask: np.ndarray, max_px: float = MASK_FILL_PX
-) -> np.ndarray:
+def fill_mask_depth(depth: np.ndarray, mask: np.ndarray, max_px: float = RIM_FILL_PX) -> np.ndarray:
     """A copy of the (H, W) z-depth image in which every pixel of ``mask`` without a depth (NaN
     or <= 0) within ``max_px`` of a mask pixel with one takes the depth of the nearest such pixel:
     the RealSense SDK's hole filling ("nearest from around"), inside one object's mask only.
@@ -72,7 +71,8 @@ def fill_mask_depth(
     hammer scenes, filling the rim completes at 2.12 mm, F@5 0.927 against 2.43 mm, 0.891, but a
     box's rim pixels across an edge land off its faces (normal box 2.18 -> 2.54 mm), and a plane
     fitted around the nearest pixel instead spoilt the bowls' thin rims (2.23 -> 3.09 mm;
-    ``benchmarks/results/hammer_s35/``), so it is off by default (``MASK_FILL_PX``). SciPy's
+    ``benchmarks/results/hammer_s35/``), so the filled points travel apart from the cloud
+    (``mask_rim_points``) and only some categories use them. SciPy's
     exact Euclidean distance transform finds the nearest pixel; only the mask's bounding box
     (grown by ``max_px``) is searched.
     """
@@ -92,6 +92,22 @@ def fill_mask_depth(
     sub = out[r0:r1, c0:c1]
     sub[hole] = depth[r0:r1, c0:c1][iy[hole], ix[hole]]
     return out
+
+
+def mask_rim_points(
+    depth: np.ndarray,
+    mask: np.ndarray,
+    intrinsics,
+    camera_to_world: np.ndarray,
+    max_px: float = RIM_FILL_PX,
+) -> np.ndarray:
+    """(M, 3) float64 world points of the pixels of ``mask`` that have no depth but get one from
+    ``fill_mask_depth`` (within ``max_px`` of a mask pixel with a depth): the object's rim that
+    the camera dropped, in raster order; (0, 3) when there is none."""
+    valid = np.isfinite(depth) & (depth > 0)
+    filled = fill_mask_depth(depth, mask, max_px)
+    v, u = np.nonzero(mask & ~valid & np.isfinite(filled) & (filled > 0))
+    return backproject_pixels(filled, intrinsics, camera_to_world, v, u)
 
 
 def backproject_pixels(

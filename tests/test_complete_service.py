@@ -173,12 +173,17 @@ def _bad_requests():
     huge = _item(p, cam)
     huge.partial.points.shape[:] = [10_000_000, 3]  # declared size; rejected before decoding
     no_cam = pb.CompleteItem(partial=convert.to_cloud(PointCloud(p.astype(np.float32))))
+    nan_rim = _item(p, cam, rim=convert.to_cloud(PointCloud(nan[:10].astype(np.float32))))
+    huge_rim = _item(p, cam, rim=convert.to_cloud(PointCloud(p.astype(np.float32))))
+    huge_rim.rim.points.shape[:] = [10_000_000, 3]
     return {
         "31 points": (few, "items[0].partial.points"),
         "NaN": (_item(nan, cam), "items[0].partial.points"),
         "10M points": (huge, "items[0].partial.points"),
         "no camera": (no_cam, "items[0].camera"),
         "hypotheses": (_item(p, cam, num_hypotheses=99), "items[0].num_hypotheses"),
+        "NaN rim": (nan_rim, "items[0].rim.points"),
+        "10M rim points": (huge_rim, "items[0].rim.points"),
     }
 
 
@@ -189,6 +194,32 @@ def test_bad_inputs_are_invalid_argument(random_server, case):
     code, details = _code(stub.Complete, pb.CompleteRequest(category="bottle", items=[item]))
     assert code == grpc.StatusCode.INVALID_ARGUMENT
     assert details.startswith(field), details
+
+
+def test_the_rim_joins_the_observation_of_its_categories_only():
+    """``CompleteItem.rim`` (the silhouette the camera dropped, filled from neighbouring depths)
+    reaches the ``Observation``, and the completion adds it to the observed points only for the
+    ``InferenceConfig.rim_categories`` (hammer, bottle); a box's or a bowl's is ignored (their
+    rim points hurt them on the bench)."""
+    from services.complete.inference import Completer, InferenceConfig
+    from services.complete.servicer import observation_from_pb
+
+    p, cam = _sphere_view()
+    rim = (p[:40] + 0.001).astype(np.float32)
+    item = _item(p, cam, rim=convert.to_cloud(PointCloud(rim)))
+    obs = observation_from_pb(item, "items[0]", 8)
+    np.testing.assert_array_equal(obs.rim, rim)
+    assert observation_from_pb(_item(p, cam), "items[0]", 8).rim is None
+    assert set(InferenceConfig().rim_categories) == {"hammer", "bottle"}
+    for cat in ("hammer", "bottle", "box", "bowl"):
+        cube = data.Cube.for_category(cat)
+        torch.manual_seed(0)
+        model = CompletionModel(
+            ModelConfig(category=cat, cube_half=cube.half, cube_center=cube.center)
+        )
+        comp = Completer(model, {"category": cat, "stages_done": ["sdf", "vae", "diffusion"]})
+        joined = cat in InferenceConfig().rim_categories
+        assert len(comp._prepare(obs).partial) == len(p) + (len(rim) if joined else 0), cat
 
 
 def test_request_level_errors_and_still_serving(random_server):
@@ -633,6 +664,7 @@ def test_bench_scene_within_bound(level, category, seed, bound_mm):
         bench_target,
         chamfer_fscore,
         completion_points,
+        observed_rim,
     )
     from services.complete.registry import ModelRegistry
     from services.executor.config import ExecutorConfig
@@ -641,9 +673,10 @@ def test_bench_scene_within_bound(level, category, seed, bound_mm):
     ex = Executor(ExecutorConfig(split="test"))
     ex.warm_up()
     ex.reset(ResetSpec(seed, clutter=level, target_category=category))
-    cap, _, gt, obs = bench_target(ex, seed)
+    cap, target, gt, obs = bench_target(ex, seed)
     comp = ModelRegistry(DEFAULT_CHECKPOINTS).get(category)
-    r = comp.complete([bench_observation(cap, obs, seed)])[0]
+    rim = observed_rim(cap, target.segmentation_id)
+    r = comp.complete([bench_observation(cap, obs, seed, rim=rim)])[0]
     cd = chamfer_fscore(completion_points(r.vertices, r.faces, seed), gt)[0]
     partial = chamfer_fscore(obs, gt)[0]
     assert cd <= bound_mm, f"{category} {level} {seed}: Chamfer {cd:.2f} mm (partial {partial:.2f})"

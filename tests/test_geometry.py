@@ -82,7 +82,7 @@ def test_fill_mask_depth_fills_an_objects_rim_from_its_nearest_depth():
     """A mask whose depth has a dropped rim (as the camera drops a silhouette's edge): each rim
     pixel within reach takes the depth of the nearest mask pixel with one; pixels outside the
     mask, beyond reach, and those with a depth keep theirs; the input is not changed."""
-    from scgrasp.geometry import fill_mask_depth
+    from scgrasp.geometry import fill_mask_depth, mask_rim_points
 
     depth = np.full((40, 50), 1.0, np.float32)  # the table
     mask = np.zeros((40, 50), bool)
@@ -103,3 +103,11 @@ def test_fill_mask_depth_fills_an_objects_rim_from_its_nearest_depth():
     short = fill_mask_depth(depth, mask, 2)  # the top row is 3 px from a depth
     assert np.isnan(short[10, 20]) and np.isfinite(short[11, 20])
     assert np.array_equal(fill_mask_depth(depth, mask, 0), before, equal_nan=True)
+    # the rim's points alone, back-projected from the filled depth: one per filled pixel
+    k = CameraIntrinsics(width=50, height=40, fx=40.0, fy=40.0, cx=25.0, cy=20.0)
+    cam = look_at(np.array([0.3, 0.0, 1.0]), np.array([0.0, 0.0, 0.0]))
+    rim = mask_rim_points(depth, mask, k, cam, 4)
+    v, u = np.nonzero(mask & np.isnan(before))
+    assert rim.shape == (len(v), 3)
+    np.testing.assert_allclose(rim, backproject_pixels(out, k, cam, v, u))
+    assert mask_rim_points(depth, mask, k, cam, 0).shape == (0, 3)

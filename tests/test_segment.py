@@ -102,6 +102,8 @@ def test_paper_prompts_pick_the_targets(stub, scenes):
             cloud = convert.from_cloud(inst.cloud, "cloud")
             assert len(cloud.points) > 50 and cloud.frame == "world"
             assert np.percentile(cloud.points[:, 2], 5) > -0.01  # on or above the table (z=0)
+            rim = convert.from_cloud(inst.rim, "rim", min_points=0)  # the dropped rim, apart
+            assert rim.frame == "world" and rim.points.shape[1:] == (3,)
         assert res.timings.seconds["total"] > 0
 
 
@@ -395,11 +397,12 @@ def test_neck_split_needs_two_wide_blobs_and_seen_empty_notches():
     assert split(hammer) == 0 and split(bottle) == 0 and split(apart) == 0
 
 
-def test_a_proposals_cloud_gets_its_masks_rim_back(scenes):
+def test_a_proposal_carries_its_masks_dropped_rim_apart_from_its_cloud(scenes):
     """Normal clutter with depth noise: the camera drops the depth along every silhouette, so an
-    instance's mask covers pixels without depth. With ``mask_fill_px`` 4 (the default is 0, off)
-    they get a depth from their nearest mask pixel's: the same masks, clouds with more points,
-    each new point next to the object's own observed ones (within 1 cm)."""
+    instance's mask covers pixels without depth. Those within ``rim_fill_px`` (4) of a pixel
+    with depth come back as ``Proposal.rim``, at their nearest mask pixel's depth: each next to
+    the object's own observed points (within 1 cm), while the cloud and the mask are exactly
+    those without the rim (``rim_fill_px`` 0), so the category features do not change."""
     from dataclasses import replace
 
     from scipy.spatial import cKDTree
@@ -407,15 +410,16 @@ def test_a_proposals_cloud_gets_its_masks_rim_back(scenes):
     from services.segment.backends import GeometricBackend, GeometricParams
 
     frame = _frame(scenes["B"][1])
-    assert GeometricParams().mask_fill_px == 0
-    filled = GeometricBackend(replace(GeometricParams(), mask_fill_px=4)).propose(frame)
-    plain = GeometricBackend().propose(frame)
-    assert len(filled) == len(plain) > 0
+    assert GeometricParams().rim_fill_px == 4
+    with_rim = GeometricBackend().propose(frame)
+    plain = GeometricBackend(replace(GeometricParams(), rim_fill_px=0)).propose(frame)
+    assert len(with_rim) == len(plain) > 0
     gains = []
-    for f, p in zip(filled, plain, strict=True):
-        assert np.array_equal(f.mask, p.mask)
-        assert len(f.points) >= len(p.points) and len(f.colors) == len(f.points)
-        d = cKDTree(p.points).query(f.points)[0]
-        assert d.max() < 0.01
-        gains.append(len(f.points) / len(p.points))
-    assert max(gains) > 1.05, gains
+    for f, p in zip(with_rim, plain, strict=True):
+        assert np.array_equal(f.mask, p.mask) and np.array_equal(f.points, p.points)
+        assert f.category_scores == p.category_scores and len(p.rim) == 0
+        assert f.rim.dtype == np.float32 and f.rim.shape[1:] == (3,)
+        if len(f.rim):
+            assert cKDTree(p.points).query(f.rim)[0].max() < 0.01
+        gains.append(len(f.rim) / len(p.points))
+    assert max(gains) > 0.05, gains

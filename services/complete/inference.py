@@ -3,10 +3,12 @@
 For a batch of observations of one category (``Observation``: world-frame points of one object,
 the camera pose, the table plane) ``Completer.complete`` does, per item:
 
-1. **Canonicalise** exactly as the training data: the table frame (z along the plane's normal,
-   z = 0 on the plane), then ``data.canonical_from_observation`` (origin at the visible points'
-   footprint centroid, camera on the canonical -x axis, or with the checkpoint's
-   ``canonical_yaw`` "principal" x along the visible points' longest horizontal extent).
+1. **Canonicalise** exactly as the training data (for the ``rim_categories``, hammer and bottle,
+   the observed points first take the item's ``rim``, the silhouette the camera dropped): the
+   table frame (z along the plane's normal, z = 0 on the plane), then
+   ``data.canonical_from_observation`` (origin at the visible points' footprint centroid, camera
+   on the canonical -x axis, or with the checkpoint's ``canonical_yaw`` "principal" x along the
+   visible points' longest horizontal extent).
    Metric, the category's fixed cube.
 2. **Hypotheses**: ``num_hypotheses`` latents by few-step DDIM of the latent diffusion stage,
    conditioned on ``cond_points`` observed points (and for a ``cond_shadow`` checkpoint on
@@ -59,7 +61,7 @@ import contextlib
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import open3d as o3d
@@ -176,6 +178,13 @@ class InferenceConfig:
     # (``cuboid.py``; a gable-top carton or a leaning box keeps the model's mesh)
     cuboid_categories: tuple[str, ...] = ("box",)
     cuboid: CuboidConfig = field(default_factory=CuboidConfig)
+    # categories whose observation takes the item's rim points (``Observation.rim``: the
+    # silhouette's pixels the camera dropped, at a neighbouring depth). Merged into every cloud
+    # on the bench at normal clutter (benchmarks/results/hammer_s35/): hammer 2.43 -> 2.12 mm,
+    # F@5 0.891 -> 0.927; bottle 2.20 -> 1.82 mm; box 2.18 -> 2.54 (its rim pixels across an
+    # edge land off its faces and widen the cuboid); apple, bowl, can about the same (hard
+    # clutter: apple 2.24 -> 2.40, can 3.13 -> 3.33)
+    rim_categories: tuple[str, ...] = ("bottle", "hammer")
     # precision of the decoder evaluations that rank and mesh (not the refinement's gradients):
     # "float32", "bfloat16", or "auto" = bfloat16 where the CPU multiplies it natively (AMX or
     # AVX512-BF16: the decoder's MLP 2.8x faster here; SDF within 0.02 mm mean near the surface)
@@ -215,6 +224,9 @@ class Observation:
             downsampling of its image, NaN = unknown): the completion is carved where it saw
             empty space (``geometry.observed_free``). Needs ``intrinsics``.
         intrinsics: the camera's ``CameraIntrinsics`` (full-size image).
+        rim: optional (M, 3) world points of the object's rim that the camera dropped, filled
+            from neighbouring depths (the segment service's ``Instance.rim``): joined to
+            ``points`` for the ``InferenceConfig.rim_categories``, ignored for the others.
     """
 
     points: np.ndarray
@@ -224,6 +236,7 @@ class Observation:
     seed: int = 0
     depth: np.ndarray | None = None
     intrinsics: CameraIntrinsics | None = None
+    rim: np.ndarray | None = None
 
 
 @dataclass
@@ -595,6 +608,9 @@ class Completer:
         hyps = obs.num_hypotheses or cfg.hypotheses
         if not 1 <= hyps <= cfg.max_hypotheses:
             raise ValueError(f"num_hypotheses must be in [1, {cfg.max_hypotheses}], got {hyps}")
+        if self.category in cfg.rim_categories and obs.rim is not None and len(obs.rim):
+            pts = np.concatenate([np.asarray(obs.points, float), np.asarray(obs.rim, float)])
+            obs = replace(obs, points=pts, rim=None)
         w_t = world_from_table(obs.table)
         t_w = np.linalg.inv(w_t)
         pts_t = transform(t_w, np.asarray(obs.points, dtype=float))

@@ -72,6 +72,17 @@ def observation_from_pb(item: pb.CompleteItem, field: str, max_hypotheses: int) 
             )
         if np.isinf(depth).any() or (np.nan_to_num(depth) < 0).any():
             raise InvalidArgument(f"{field}.depth", "values must be >= 0 metres or NaN (unknown)")
+    rim = None
+    if item.HasField("rim") and not convert.is_empty(item.rim.points):
+        if len(item.rim.points.shape) >= 1 and item.rim.points.shape[0] > MAX_POINTS:
+            raise InvalidArgument(
+                f"{field}.rim.points",
+                f"{item.rim.points.shape[0]} points exceed the limit of {MAX_POINTS}",
+            )
+        r = convert.from_cloud(item.rim, f"{field}.rim", min_points=0, max_points=MAX_POINTS)
+        if r.frame not in ("", "world"):
+            raise InvalidArgument(f"{field}.rim.frame", f"must be 'world', got {r.frame!r}")
+        rim = r.points
     return Observation(
         cloud.points,
         camera.camera_to_world,
@@ -80,6 +91,7 @@ def observation_from_pb(item: pb.CompleteItem, field: str, max_hypotheses: int) 
         int(item.seed),
         depth=depth,
         intrinsics=camera.intrinsics,
+        rim=rim,
     )
 
 

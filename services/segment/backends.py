@@ -55,7 +55,7 @@ from skimage.feature import peak_local_max
 from skimage.morphology import convex_hull_image
 from skimage.segmentation import watershed
 
-from scgrasp.geometry import MASK_FILL_PX, backproject_pixels, fill_mask_depth, pixels_of
+from scgrasp.geometry import RIM_FILL_PX, mask_rim_points, pixels_of
 from scgrasp.objects.model import CATEGORIES
 from scgrasp.types import Camera, CameraIntrinsics, RGBDFrame
 from services.segment.grounding import linear_to_lab, srgb_to_lab
@@ -71,9 +71,13 @@ class Proposal:
     Attributes:
         mask: (H, W) bool.
         box: (x0, y0, x1, y1) pixel box, half-open.
-        points: (N, 3) float32 world points of the mask's valid depth (its pixels without one
-            filled from the nearest within ``GeometricParams.mask_fill_px``), outliers removed.
+        points: (N, 3) float32 world points of the mask's valid depth, outliers removed.
         colors: (N, 3) uint8 colours of ``points``.
+        rim: (M, 3) float32 world points of the mask's pixels without depth within
+            ``GeometricParams.rim_fill_px`` of one with it, each at its nearest such pixel's depth
+            (``scgrasp.geometry.mask_rim_points``: the camera drops the depth along a
+            silhouette, the object's rim), only those within ``outlier_radius`` of ``points``;
+            apart from ``points`` (which the category features read), for the complete service.
         lab: (3,) float Lab robust colour (median over the mask).
         lab_parts: (K, 3) Lab medians of the colour parts (a hammer's handle and head), K >= 1.
         category_scores: {category: probability}, sums to 1.
@@ -94,6 +98,7 @@ class Proposal:
     height: float
     extent: np.ndarray
     text_scores: dict[str, float] = field(default_factory=dict)
+    rim: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
 
 
 class Proposals(list):
@@ -142,9 +147,8 @@ class GeometricParams:
         min_object_area: final regions smaller than this are not proposed.
         fill_iterations: pixel rings of missing or near-table pixels that regions may grow into.
         fill_color: a pixel joins a growing region below this Lab distance to its colour.
-        mask_fill_px: a proposal's mask pixels without depth within this many px of one with
-            a depth get one from it (``scgrasp.geometry.fill_mask_depth``: the camera drops the
-            depth along a silhouette's rim); 0 (the default): not.
+        rim_fill_px: a proposal's mask pixels without depth within this many px of one with
+            a depth are its ``Proposal.rim`` (0: none).
         outlier_radius: cloud points with fewer than ``outlier_neighbors`` within this radius are
             removed.
         outlier_neighbors: see ``outlier_radius``.
@@ -169,7 +173,7 @@ class GeometricParams:
     min_object_area: int = 40
     fill_iterations: int = 4
     fill_color: float = 22.0
-    mask_fill_px: float = MASK_FILL_PX
+    rim_fill_px: float = RIM_FILL_PX
     outlier_radius: float = 0.01
     outlier_neighbors: int = 4
 
@@ -887,25 +891,23 @@ def make_proposal(
     # boolean-mask gathers (row-major, the order of np.nonzero(mask)), cheaper than fancy ones
     pw = points[mask]
     good = np.all(np.isfinite(pw), axis=1)
-    if p.mask_fill_px > 0 and not good.all():
-        # the mask's pixels without depth (a silhouette's rim, which the camera drops) take the
-        # nearest mask pixel's depth (``fill_mask_depth``)
-        filled = fill_mask_depth(frame.depth, mask, p.mask_fill_px)
-        vv, uu = np.nonzero(mask)
-        bad = np.flatnonzero(~good)
-        z = filled[vv[bad], uu[bad]]
-        ok = np.isfinite(z) & (z > 0)
-        cam = frame.camera
-        pw[bad[ok]] = backproject_pixels(
-            filled, cam.intrinsics, cam.camera_to_world, vv[bad[ok]], uu[bad[ok]]
-        )
-        good = np.all(np.isfinite(pw), axis=1)
     pw, cols = pw[good], frame.rgb[mask][good]
     if len(pw) < 5:
         return None
     inl = _radius_outliers(pw, p.outlier_radius, p.outlier_neighbors)
     if inl.sum() >= 5:
         pw, cols = pw[inl], cols[inl]
+    rim = np.zeros((0, 3), np.float32)
+    if p.rim_fill_px > 0 and not good.all():
+        cam = frame.camera
+        rim = mask_rim_points(
+            frame.depth, mask, cam.intrinsics, cam.camera_to_world, p.rim_fill_px
+        ).astype(np.float32)
+        if len(rim):
+            from scipy.spatial import cKDTree
+
+            near = cKDTree(pw).query(rim, distance_upper_bound=p.outlier_radius)[0]
+            rim = rim[np.isfinite(near)]
     mlab = lab[mask]
     med = np.median(mlab, axis=0)
     parts = _lab_parts(mlab)
@@ -927,6 +929,7 @@ def make_proposal(
         features=feats,
         height=hgt,
         extent=np.array([major, minor, hgt]),
+        rim=rim,
     )
 
 

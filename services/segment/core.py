@@ -45,6 +45,8 @@ class Instance:
         points: (N, 3) float32 world-frame partial cloud (masked depth, outliers removed).
         colors: (N, 3) uint8 colours of ``points``.
         shape_category_scores: {category: probability} from the shape classifier alone.
+        rim: (M, 3) float32 world points of the mask's rim that the camera dropped, each at a
+            neighbouring pixel's depth (``Proposal.rim``); not part of ``points``.
     """
 
     mask: np.ndarray
@@ -57,6 +59,7 @@ class Instance:
     points: np.ndarray
     colors: np.ndarray
     shape_category_scores: dict[str, float]
+    rim: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
 
 
 PROMPT_CATEGORY_PRIOR = 0.95  # a category the prompt names; the rest share what is left
@@ -205,6 +208,7 @@ class Segmenter:
                     pts,
                     cols,
                     {c: float(p.category_scores.get(c, 0.0)) for c in CATEGORIES},
+                    p.rim if with_cloud else np.zeros((0, 3), np.float32),
                 )
             )
         if not out:

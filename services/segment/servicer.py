@@ -40,6 +40,7 @@ def instance_pb(inst: Instance, with_cloud: bool) -> pb.Instance:
     )
     if with_cloud:
         msg.cloud.CopyFrom(convert.to_cloud(PointCloud(inst.points, None, inst.colors, "world")))
+        msg.rim.CopyFrom(convert.to_cloud(PointCloud(inst.rim, None, None, "world")))
     return msg
 
 

@@ -25,7 +25,7 @@ _sym_db = _symbol_database.Default()
 from scgrasp.api.v1 import types_pb2 as scgrasp_dot_api_dot_v1_dot_types__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1dscgrasp/api/v1/complete.proto\x12\x0escgrasp.api.v1\x1a\x1ascgrasp/api/v1/types.proto\"\xd6\x01\n\x0c\x43ompleteItem\x12+\n\x07partial\x18\x01 \x01(\x0b\x32\x1a.scgrasp.api.v1.PointCloud\x12&\n\x06\x63\x61mera\x18\x02 \x01(\x0b\x32\x16.scgrasp.api.v1.Camera\x12$\n\x05table\x18\x03 \x01(\x0b\x32\x15.scgrasp.api.v1.Plane\x12\x16\n\x0enum_hypotheses\x18\x04 \x01(\x05\x12\x0c\n\x04seed\x18\x05 \x01(\x04\x12%\n\x05\x64\x65pth\x18\x06 \x01(\x0b\x32\x16.scgrasp.api.v1.Tensor\"d\n\x0f\x43ompleteRequest\x12\x10\n\x08\x63\x61tegory\x18\x01 \x01(\t\x12+\n\x05items\x18\x02 \x03(\x0b\x32\x1c.scgrasp.api.v1.CompleteItem\x12\x12\n\nresolution\x18\x03 \x01(\x05\"\x97\x01\n\nHypothesis\x12\r\n\x05score\x18\x01 \x01(\x02\x12\x17\n\x0fsurface_error_m\x18\x02 \x01(\x02\x12\x1c\n\x14\x66ree_space_violation\x18\x03 \x01(\x02\x12\x0e\n\x06\x63hosen\x18\x04 \x01(\x08\x12\x1b\n\x13seen_empty_fraction\x18\x05 \x01(\x02\x12\x16\n\x0escore_is_bound\x18\x06 \x01(\x08\"\x94\x02\n\x0e\x43ompleteResult\x12\"\n\x04mesh\x18\x01 \x01(\x0b\x32\x14.scgrasp.api.v1.Mesh\x12+\n\x07surface\x18\x02 \x01(\x0b\x32\x1a.scgrasp.api.v1.PointCloud\x12.\n\nhypotheses\x18\x03 \x03(\x0b\x32\x1a.scgrasp.api.v1.Hypothesis\x12-\n\x0fobject_to_world\x18\x04 \x01(\x0b\x32\x14.scgrasp.api.v1.Pose\x12(\n\x05\x65rror\x18\x05 \x01(\x0b\x32\x19.scgrasp.api.v1.ItemError\x12(\n\x07timings\x18\x06 \x01(\x0b\x32\x17.scgrasp.api.v1.Timings\"C\n\x10\x43ompleteResponse\x12/\n\x07results\x18\x01 \x03(\x0b\x32\x1e.scgrasp.api.v1.CompleteResult\"\x17\n\x15ListCategoriesRequest\"\xb3\x01\n\x0c\x43\x61tegoryInfo\x12\x10\n\x08\x63\x61tegory\x18\x01 \x01(\t\x12\x12\n\ncheckpoint\x18\x02 \x01(\t\x12\x0e\n\x06loaded\x18\x03 \x01(\x08\x12<\n\x08metadata\x18\x04 \x03(\x0b\x32*.scgrasp.api.v1.CategoryInfo.MetadataEntry\x1a/\n\rMetadataEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\t:\x02\x38\x01\"J\n\x16ListCategoriesResponse\x12\x30\n\ncategories\x18\x01 \x03(\x0b\x32\x1c.scgrasp.api.v1.CategoryInfo2\xc1\x01\n\x0f\x43ompleteService\x12M\n\x08\x43omplete\x12\x1f.scgrasp.api.v1.CompleteRequest\x1a .scgrasp.api.v1.CompleteResponse\x12_\n\x0eListCategories\x12%.scgrasp.api.v1.ListCategoriesRequest\x1a&.scgrasp.api.v1.ListCategoriesResponseb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1dscgrasp/api/v1/complete.proto\x12\x0escgrasp.api.v1\x1a\x1ascgrasp/api/v1/types.proto\"\xff\x01\n\x0c\x43ompleteItem\x12+\n\x07partial\x18\x01 \x01(\x0b\x32\x1a.scgrasp.api.v1.PointCloud\x12&\n\x06\x63\x61mera\x18\x02 \x01(\x0b\x32\x16.scgrasp.api.v1.Camera\x12$\n\x05table\x18\x03 \x01(\x0b\x32\x15.scgrasp.api.v1.Plane\x12\x16\n\x0enum_hypotheses\x18\x04 \x01(\x05\x12\x0c\n\x04seed\x18\x05 \x01(\x04\x12%\n\x05\x64\x65pth\x18\x06 \x01(\x0b\x32\x16.scgrasp.api.v1.Tensor\x12\'\n\x03rim\x18\x07 \x01(\x0b\x32\x1a.scgrasp.api.v1.PointCloud\"d\n\x0f\x43ompleteRequest\x12\x10\n\x08\x63\x61tegory\x18\x01 \x01(\t\x12+\n\x05items\x18\x02 \x03(\x0b\x32\x1c.scgrasp.api.v1.CompleteItem\x12\x12\n\nresolution\x18\x03 \x01(\x05\"\x97\x01\n\nHypothesis\x12\r\n\x05score\x18\x01 \x01(\x02\x12\x17\n\x0fsurface_error_m\x18\x02 \x01(\x02\x12\x1c\n\x14\x66ree_space_violation\x18\x03 \x01(\x02\x12\x0e\n\x06\x63hosen\x18\x04 \x01(\x08\x12\x1b\n\x13seen_empty_fraction\x18\x05 \x01(\x02\x12\x16\n\x0escore_is_bound\x18\x06 \x01(\x08\"\x94\x02\n\x0e\x43ompleteResult\x12\"\n\x04mesh\x18\x01 \x01(\x0b\x32\x14.scgrasp.api.v1.Mesh\x12+\n\x07surface\x18\x02 \x01(\x0b\x32\x1a.scgrasp.api.v1.PointCloud\x12.\n\nhypotheses\x18\x03 \x03(\x0b\x32\x1a.scgrasp.api.v1.Hypothesis\x12-\n\x0fobject_to_world\x18\x04 \x01(\x0b\x32\x14.scgrasp.api.v1.Pose\x12(\n\x05\x65rror\x18\x05 \x01(\x0b\x32\x19.scgrasp.api.v1.ItemError\x12(\n\x07timings\x18\x06 \x01(\x0b\x32\x17.scgrasp.api.v1.Timings\"C\n\x10\x43ompleteResponse\x12/\n\x07results\x18\x01 \x03(\x0b\x32\x1e.scgrasp.api.v1.CompleteResult\"\x17\n\x15ListCategoriesRequest\"\xb3\x01\n\x0c\x43\x61tegoryInfo\x12\x10\n\x08\x63\x61tegory\x18\x01 \x01(\t\x12\x12\n\ncheckpoint\x18\x02 \x01(\t\x12\x0e\n\x06loaded\x18\x03 \x01(\x08\x12<\n\x08metadata\x18\x04 \x03(\x0b\x32*.scgrasp.api.v1.CategoryInfo.MetadataEntry\x1a/\n\rMetadataEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\t:\x02\x38\x01\"J\n\x16ListCategoriesResponse\x12\x30\n\ncategories\x18\x01 \x03(\x0b\x32\x1c.scgrasp.api.v1.CategoryInfo2\xc1\x01\n\x0f\x43ompleteService\x12M\n\x08\x43omplete\x12\x1f.scgrasp.api.v1.CompleteRequest\x1a .scgrasp.api.v1.CompleteResponse\x12_\n\x0eListCategories\x12%.scgrasp.api.v1.ListCategoriesRequest\x1a&.scgrasp.api.v1.ListCategoriesResponseb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -35,23 +35,23 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_CATEGORYINFO_METADATAENTRY']._loaded_options = None
   _globals['_CATEGORYINFO_METADATAENTRY']._serialized_options = b'8\001'
   _globals['_COMPLETEITEM']._serialized_start=78
-  _globals['_COMPLETEITEM']._serialized_end=292
-  _globals['_COMPLETEREQUEST']._serialized_start=294
-  _globals['_COMPLETEREQUEST']._serialized_end=394
-  _globals['_HYPOTHESIS']._serialized_start=397
-  _globals['_HYPOTHESIS']._serialized_end=548
-  _globals['_COMPLETERESULT']._serialized_start=551
-  _globals['_COMPLETERESULT']._serialized_end=827
-  _globals['_COMPLETERESPONSE']._serialized_start=829
-  _globals['_COMPLETERESPONSE']._serialized_end=896
-  _globals['_LISTCATEGORIESREQUEST']._serialized_start=898
-  _globals['_LISTCATEGORIESREQUEST']._serialized_end=921
-  _globals['_CATEGORYINFO']._serialized_start=924
-  _globals['_CATEGORYINFO']._serialized_end=1103
-  _globals['_CATEGORYINFO_METADATAENTRY']._serialized_start=1056
-  _globals['_CATEGORYINFO_METADATAENTRY']._serialized_end=1103
-  _globals['_LISTCATEGORIESRESPONSE']._serialized_start=1105
-  _globals['_LISTCATEGORIESRESPONSE']._serialized_end=1179
-  _globals['_COMPLETESERVICE']._serialized_start=1182
-  _globals['_COMPLETESERVICE']._serialized_end=1375
+  _globals['_COMPLETEITEM']._serialized_end=333
+  _globals['_COMPLETEREQUEST']._serialized_start=335
+  _globals['_COMPLETEREQUEST']._serialized_end=435
+  _globals['_HYPOTHESIS']._serialized_start=438
+  _globals['_HYPOTHESIS']._serialized_end=589
+  _globals['_COMPLETERESULT']._serialized_start=592
+  _globals['_COMPLETERESULT']._serialized_end=868
+  _globals['_COMPLETERESPONSE']._serialized_start=870
+  _globals['_COMPLETERESPONSE']._serialized_end=937
+  _globals['_LISTCATEGORIESREQUEST']._serialized_start=939
+  _globals['_LISTCATEGORIESREQUEST']._serialized_end=962
+  _globals['_CATEGORYINFO']._serialized_start=965
+  _globals['_CATEGORYINFO']._serialized_end=1144
+  _globals['_CATEGORYINFO_METADATAENTRY']._serialized_start=1097
+  _globals['_CATEGORYINFO_METADATAENTRY']._serialized_end=1144
+  _globals['_LISTCATEGORIESRESPONSE']._serialized_start=1146
+  _globals['_LISTCATEGORIESRESPONSE']._serialized_end=1220
+  _globals['_COMPLETESERVICE']._serialized_start=1223
+  _globals['_COMPLETESERVICE']._serialized_end=1416
 # @@protoc_insertion_point(module_scope)

@@ -8,20 +8,22 @@ from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
 DESCRIPTOR: _descriptor.FileDescriptor
 
 class CompleteItem(_message.Message):
-    __slots__ = ("partial", "camera", "table", "num_hypotheses", "seed", "depth")
+    __slots__ = ("partial", "camera", "table", "num_hypotheses", "seed", "depth", "rim")
     PARTIAL_FIELD_NUMBER: _ClassVar[int]
     CAMERA_FIELD_NUMBER: _ClassVar[int]
     TABLE_FIELD_NUMBER: _ClassVar[int]
     NUM_HYPOTHESES_FIELD_NUMBER: _ClassVar[int]
     SEED_FIELD_NUMBER: _ClassVar[int]
     DEPTH_FIELD_NUMBER: _ClassVar[int]
+    RIM_FIELD_NUMBER: _ClassVar[int]
     partial: _types_pb2.PointCloud
     camera: _types_pb2.Camera
     table: _types_pb2.Plane
     num_hypotheses: int
     seed: int
     depth: _types_pb2.Tensor
-    def __init__(self, partial: _Optional[_Union[_types_pb2.PointCloud, _Mapping]] = ..., camera: _Optional[_Union[_types_pb2.Camera, _Mapping]] = ..., table: _Optional[_Union[_types_pb2.Plane, _Mapping]] = ..., num_hypotheses: _Optional[int] = ..., seed: _Optional[int] = ..., depth: _Optional[_Union[_types_pb2.Tensor, _Mapping]] = ...) -> None: ...
+    rim: _types_pb2.PointCloud
+    def __init__(self, partial: _Optional[_Union[_types_pb2.PointCloud, _Mapping]] = ..., camera: _Optional[_Union[_types_pb2.Camera, _Mapping]] = ..., table: _Optional[_Union[_types_pb2.Plane, _Mapping]] = ..., num_hypotheses: _Optional[int] = ..., seed: _Optional[int] = ..., depth: _Optional[_Union[_types_pb2.Tensor, _Mapping]] = ..., rim: _Optional[_Union[_types_pb2.PointCloud, _Mapping]] = ...) -> None: ...
 
 class CompleteRequest(_message.Message):
     __slots__ = ("category", "items", "resolution")

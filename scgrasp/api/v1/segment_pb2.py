@@ -25,7 +25,7 @@ _sym_db = _symbol_database.Default()
 from scgrasp.api.v1 import types_pb2 as scgrasp_dot_api_dot_v1_dot_types__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1cscgrasp/api/v1/segment.proto\x12\x0escgrasp.api.v1\x1a\x1ascgrasp/api/v1/types.proto\"H\n\x0bSegmentItem\x12(\n\x05\x66rame\x18\x01 \x01(\x0b\x32\x19.scgrasp.api.v1.RGBDFrame\x12\x0f\n\x07prompts\x18\x02 \x03(\t\"m\n\x0eSegmentRequest\x12*\n\x05items\x18\x01 \x03(\x0b\x32\x1b.scgrasp.api.v1.SegmentItem\x12\x15\n\rmax_instances\x18\x02 \x01(\x05\x12\x18\n\x10with_point_cloud\x18\x03 \x01(\x08\"\xdf\x03\n\x08Instance\x12\"\n\x04mask\x18\x01 \x01(\x0b\x32\x14.scgrasp.api.v1.Mask\x12\"\n\x03\x62ox\x18\x02 \x01(\x0b\x32\x15.scgrasp.api.v1.Box2D\x12\r\n\x05score\x18\x03 \x01(\x02\x12\x16\n\x0ematched_phrase\x18\x04 \x01(\t\x12\x10\n\x08\x63\x61tegory\x18\x05 \x01(\t\x12\x1b\n\x13\x63\x61tegory_confidence\x18\x06 \x01(\x02\x12\x45\n\x0f\x63\x61tegory_scores\x18\x07 \x03(\x0b\x32,.scgrasp.api.v1.Instance.CategoryScoresEntry\x12)\n\x05\x63loud\x18\x08 \x01(\x0b\x32\x1a.scgrasp.api.v1.PointCloud\x12P\n\x15shape_category_scores\x18\t \x03(\x0b\x32\x31.scgrasp.api.v1.Instance.ShapeCategoryScoresEntry\x1a\x35\n\x13\x43\x61tegoryScoresEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x02:\x02\x38\x01\x1a:\n\x18ShapeCategoryScoresEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x02:\x02\x38\x01\"u\n\x0cPromptResult\x12\x0e\n\x06prompt\x18\x01 \x01(\t\x12+\n\tinstances\x18\x02 \x03(\x0b\x32\x18.scgrasp.api.v1.Instance\x12(\n\x05\x65rror\x18\x03 \x01(\x0b\x32\x19.scgrasp.api.v1.ItemError\"\x92\x01\n\rSegmentResult\x12-\n\x07prompts\x18\x01 \x03(\x0b\x32\x1c.scgrasp.api.v1.PromptResult\x12(\n\x05\x65rror\x18\x02 \x01(\x0b\x32\x19.scgrasp.api.v1.ItemError\x12(\n\x07timings\x18\x03 \x01(\x0b\x32\x17.scgrasp.api.v1.Timings\"A\n\x0fSegmentResponse\x12.\n\x07results\x18\x01 \x03(\x0b\x32\x1d.scgrasp.api.v1.SegmentResult2\\\n\x0eSegmentService\x12J\n\x07Segment\x12\x1e.scgrasp.api.v1.SegmentRequest\x1a\x1f.scgrasp.api.v1.SegmentResponseb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1cscgrasp/api/v1/segment.proto\x12\x0escgrasp.api.v1\x1a\x1ascgrasp/api/v1/types.proto\"H\n\x0bSegmentItem\x12(\n\x05\x66rame\x18\x01 \x01(\x0b\x32\x19.scgrasp.api.v1.RGBDFrame\x12\x0f\n\x07prompts\x18\x02 \x03(\t\"m\n\x0eSegmentRequest\x12*\n\x05items\x18\x01 \x03(\x0b\x32\x1b.scgrasp.api.v1.SegmentItem\x12\x15\n\rmax_instances\x18\x02 \x01(\x05\x12\x18\n\x10with_point_cloud\x18\x03 \x01(\x08\"\x88\x04\n\x08Instance\x12\"\n\x04mask\x18\x01 \x01(\x0b\x32\x14.scgrasp.api.v1.Mask\x12\"\n\x03\x62ox\x18\x02 \x01(\x0b\x32\x15.scgrasp.api.v1.Box2D\x12\r\n\x05score\x18\x03 \x01(\x02\x12\x16\n\x0ematched_phrase\x18\x04 \x01(\t\x12\x10\n\x08\x63\x61tegory\x18\x05 \x01(\t\x12\x1b\n\x13\x63\x61tegory_confidence\x18\x06 \x01(\x02\x12\x45\n\x0f\x63\x61tegory_scores\x18\x07 \x03(\x0b\x32,.scgrasp.api.v1.Instance.CategoryScoresEntry\x12)\n\x05\x63loud\x18\x08 \x01(\x0b\x32\x1a.scgrasp.api.v1.PointCloud\x12P\n\x15shape_category_scores\x18\t \x03(\x0b\x32\x31.scgrasp.api.v1.Instance.ShapeCategoryScoresEntry\x12\'\n\x03rim\x18\n \x01(\x0b\x32\x1a.scgrasp.api.v1.PointCloud\x1a\x35\n\x13\x43\x61tegoryScoresEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x02:\x02\x38\x01\x1a:\n\x18ShapeCategoryScoresEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x02:\x02\x38\x01\"u\n\x0cPromptResult\x12\x0e\n\x06prompt\x18\x01 \x01(\t\x12+\n\tinstances\x18\x02 \x03(\x0b\x32\x18.scgrasp.api.v1.Instance\x12(\n\x05\x65rror\x18\x03 \x01(\x0b\x32\x19.scgrasp.api.v1.ItemError\"\x92\x01\n\rSegmentResult\x12-\n\x07prompts\x18\x01 \x03(\x0b\x32\x1c.scgrasp.api.v1.PromptResult\x12(\n\x05\x65rror\x18\x02 \x01(\x0b\x32\x19.scgrasp.api.v1.ItemError\x12(\n\x07timings\x18\x03 \x01(\x0b\x32\x17.scgrasp.api.v1.Timings\"A\n\x0fSegmentResponse\x12.\n\x07results\x18\x01 \x03(\x0b\x32\x1d.scgrasp.api.v1.SegmentResult2\\\n\x0eSegmentService\x12J\n\x07Segment\x12\x1e.scgrasp.api.v1.SegmentRequest\x1a\x1f.scgrasp.api.v1.SegmentResponseb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -41,17 +41,17 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_SEGMENTREQUEST']._serialized_start=150
   _globals['_SEGMENTREQUEST']._serialized_end=259
   _globals['_INSTANCE']._serialized_start=262
-  _globals['_INSTANCE']._serialized_end=741
-  _globals['_INSTANCE_CATEGORYSCORESENTRY']._serialized_start=628
-  _globals['_INSTANCE_CATEGORYSCORESENTRY']._serialized_end=681
-  _globals['_INSTANCE_SHAPECATEGORYSCORESENTRY']._serialized_start=683
-  _globals['_INSTANCE_SHAPECATEGORYSCORESENTRY']._serialized_end=741
-  _globals['_PROMPTRESULT']._serialized_start=743
-  _globals['_PROMPTRESULT']._serialized_end=860
-  _globals['_SEGMENTRESULT']._serialized_start=863
-  _globals['_SEGMENTRESULT']._serialized_end=1009
-  _globals['_SEGMENTRESPONSE']._serialized_start=1011
-  _globals['_SEGMENTRESPONSE']._serialized_end=1076
-  _globals['_SEGMENTSERVICE']._serialized_start=1078
-  _globals['_SEGMENTSERVICE']._serialized_end=1170
+  _globals['_INSTANCE']._serialized_end=782
+  _globals['_INSTANCE_CATEGORYSCORESENTRY']._serialized_start=669
+  _globals['_INSTANCE_CATEGORYSCORESENTRY']._serialized_end=722
+  _globals['_INSTANCE_SHAPECATEGORYSCORESENTRY']._serialized_start=724
+  _globals['_INSTANCE_SHAPECATEGORYSCORESENTRY']._serialized_end=782
+  _globals['_PROMPTRESULT']._serialized_start=784
+  _globals['_PROMPTRESULT']._serialized_end=901
+  _globals['_SEGMENTRESULT']._serialized_start=904
+  _globals['_SEGMENTRESULT']._serialized_end=1050
+  _globals['_SEGMENTRESPONSE']._serialized_start=1052
+  _globals['_SEGMENTRESPONSE']._serialized_end=1117
+  _globals['_SEGMENTSERVICE']._serialized_start=1119
+  _globals['_SEGMENTSERVICE']._serialized_end=1211
 # @@protoc_insertion_point(module_scope)

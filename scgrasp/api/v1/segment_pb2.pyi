@@ -26,7 +26,7 @@ class SegmentRequest(_message.Message):
     def __init__(self, items: _Optional[_Iterable[_Union[SegmentItem, _Mapping]]] = ..., max_instances: _Optional[int] = ..., with_point_cloud: _Optional[bool] = ...) -> None: ...
 
 class Instance(_message.Message):
-    __slots__ = ("mask", "box", "score", "matched_phrase", "category", "category_confidence", "category_scores", "cloud", "shape_category_scores")
+    __slots__ = ("mask", "box", "score", "matched_phrase", "category", "category_confidence", "category_scores", "cloud", "shape_category_scores", "rim")
     class CategoryScoresEntry(_message.Message):
         __slots__ = ("key", "value")
         KEY_FIELD_NUMBER: _ClassVar[int]
@@ -50,6 +50,7 @@ class Instance(_message.Message):
     CATEGORY_SCORES_FIELD_NUMBER: _ClassVar[int]
     CLOUD_FIELD_NUMBER: _ClassVar[int]
     SHAPE_CATEGORY_SCORES_FIELD_NUMBER: _ClassVar[int]
+    RIM_FIELD_NUMBER: _ClassVar[int]
     mask: _types_pb2.Mask
     box: _types_pb2.Box2D
     score: float
@@ -59,7 +60,8 @@ class Instance(_message.Message):
     category_scores: _containers.ScalarMap[str, float]
     cloud: _types_pb2.PointCloud
     shape_category_scores: _containers.ScalarMap[str, float]
-    def __init__(self, mask: _Optional[_Union[_types_pb2.Mask, _Mapping]] = ..., box: _Optional[_Union[_types_pb2.Box2D, _Mapping]] = ..., score: _Optional[float] = ..., matched_phrase: _Optional[str] = ..., category: _Optional[str] = ..., category_confidence: _Optional[float] = ..., category_scores: _Optional[_Mapping[str, float]] = ..., cloud: _Optional[_Union[_types_pb2.PointCloud, _Mapping]] = ..., shape_category_scores: _Optional[_Mapping[str, float]] = ...) -> None: ...
+    rim: _types_pb2.PointCloud
+    def __init__(self, mask: _Optional[_Union[_types_pb2.Mask, _Mapping]] = ..., box: _Optional[_Union[_types_pb2.Box2D, _Mapping]] = ..., score: _Optional[float] = ..., matched_phrase: _Optional[str] = ..., category: _Optional[str] = ..., category_confidence: _Optional[float] = ..., category_scores: _Optional[_Mapping[str, float]] = ..., cloud: _Optional[_Union[_types_pb2.PointCloud, _Mapping]] = ..., shape_category_scores: _Optional[_Mapping[str, float]] = ..., rim: _Optional[_Union[_types_pb2.PointCloud, _Mapping]] = ...) -> None: ...
 
 class PromptResult(_message.Message):
     __slots__ = ("prompt", "instances", "error")
