@@ -219,6 +219,11 @@ def main(argv: list[str] | None = None) -> int:
         "box; '': none)",
     )
     ap.add_argument(
+        "--rim-categories",
+        help="the embedded complete service's categories that take the segmented rim points "
+        "(default: the service's, bottle,hammer; '': none)",
+    )
+    ap.add_argument(
         "--completion-only",
         action="store_true",
         help="only the trials with completion (an A/B of checkpoints: the others do not use them)",
@@ -247,10 +252,11 @@ def main(argv: list[str] | None = None) -> int:
     if not address:
         from orchestrator.stack import start_stack
 
-        complete = None
-        if args.cuboid_categories is not None:
-            names = args.cuboid_categories.split(",")
-            complete = {"cuboid_categories": [c.strip() for c in names if c.strip()]}
+        complete = {
+            key: [c.strip() for c in value.split(",") if c.strip()]
+            for key in ("cuboid_categories", "rim_categories")
+            if (value := getattr(args, key)) is not None
+        } or None
         stack = start_stack(
             args.objects,
             checkpoints=Path(args.checkpoints) if args.checkpoints else None,
@@ -304,6 +310,9 @@ def main(argv: list[str] | None = None) -> int:
         "cuboid_categories": args.cuboid_categories
         if args.cuboid_categories is not None
         else "service default (box)",
+        "rim_categories": args.rim_categories
+        if args.rim_categories is not None
+        else "service default (bottle,hammer)",
         "completion_only": args.completion_only,
         "categories": categories,
         "more": "off (--no-fallback)"

@@ -51,6 +51,28 @@ def test_plan_with_completion_returns_mesh_and_ranked_grasps(stack):
         assert key in r.timings.seconds
 
 
+def test_the_segmented_rim_reaches_the_complete_service(stack, monkeypatch):
+    """The segment service's ``Instance.rim`` (the mask's pixels whose depth the camera dropped)
+    travels to the complete service as ``CompleteItem.rim``: the complete service (in this
+    process) receives rim points next to the object's observed ones."""
+    from scipy.spatial import cKDTree
+
+    from services.complete import servicer
+
+    seen, decode = [], servicer.observation_from_pb
+
+    def spy(item, field, max_hypotheses):
+        obs = decode(item, field, max_hypotheses)
+        seen.append(obs)
+        return obs
+
+    monkeypatch.setattr(servicer, "observation_from_pb", spy)
+    _, _, orch, frame = stack
+    orch.PlanGrasps(_plan(frame, opb.COMPLETION_ON), timeout=120)
+    assert len(seen) == 1 and seen[0].rim is not None and len(seen[0].rim) > 20
+    assert cKDTree(seen[0].points).query(seen[0].rim)[0].max() < 0.01
+
+
 def test_plan_accepts_depth_in_millimetres(stack):
     _, _, orch, frame = stack
     mm = convert.to_frame(convert.from_frame(frame, "frame"), "uint16")

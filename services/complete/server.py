@@ -64,6 +64,11 @@ class CompleteConfig(BaseModel):
         description="categories whose completion is snapped to the box fitted to the observed "
         "faces where the observation agrees (services/complete/cuboid.py; []: none)",
     )
+    rim_categories: list[str] = Field(
+        list(InferenceConfig.rim_categories),
+        description="categories whose observation takes CompleteItem.rim (the silhouette the "
+        "camera dropped, filled from neighbouring depths; []: none)",
+    )
     torch_threads: int | None = Field(None, ge=1, description="torch intra-op threads")
     preload: bool = Field(False, description="load the models before reporting SERVING")
 
@@ -86,6 +91,7 @@ def start(config: CompleteConfig, *, block_until_ready: bool = False) -> Service
             thin_ratio=config.thin_ratio,
             sdf_precision=config.sdf_precision,
             cuboid_categories=tuple(config.cuboid_categories),
+            rim_categories=tuple(config.rim_categories),
         ),
     )
     found = registry.categories()
@@ -134,6 +140,11 @@ def parse_config(argv: list[str] | None = None) -> CompleteConfig:
         "--cuboid-categories",
         help="comma-separated categories snapped to a fitted box (default box; '': none)",
     )
+    parser.add_argument(
+        "--rim-categories",
+        help="comma-separated categories whose observation takes the item's rim points "
+        "(default bottle,hammer; '': none)",
+    )
     parser.add_argument("--threads", type=int, help="torch intra-op threads")
     parser.add_argument("--preload", action="store_true", help="load models before SERVING")
     args = parser.parse_args(argv)
@@ -156,9 +167,9 @@ def parse_config(argv: list[str] | None = None) -> CompleteConfig:
     ):
         if value is not None:
             data[key] = value
-    if args.cuboid_categories is not None:
-        names = args.cuboid_categories.split(",")
-        data["cuboid_categories"] = [c.strip() for c in names if c.strip()]
+    for key in ("cuboid_categories", "rim_categories"):
+        if (value := getattr(args, key)) is not None:
+            data[key] = [c.strip() for c in value.split(",") if c.strip()]
     if args.preload:
         data["preload"] = True
     return CompleteConfig.model_validate(data)
