@@ -453,6 +453,7 @@ def main(argv: list[str] | None = None) -> int:
         help="each item's rim: the target mask's pixels without depth within this many px of one"
         " with it, as the segment service's rim_fill_px (0: none)",
     )
+    ap.add_argument("--rim-use", default=d.rim_use, choices=["all", "condition"])
     ap.add_argument(
         "--rim-categories",
         default=",".join(d.rim_categories),
@@ -553,6 +554,7 @@ def main(argv: list[str] | None = None) -> int:
             sdf_precision=a.sdf_precision,
             cuboid_categories=tuple(c for c in a.cuboid_categories.split(",") if c),
             rim_categories=tuple(c for c in a.rim_categories.split(",") if c),
+            rim_use=a.rim_use,
         ),
     )
     have = set(registry.categories()) & set(cats)
@@ -744,6 +746,7 @@ def main(argv: list[str] | None = None) -> int:
             "free_space_pool": a.free_space_pool,
             "rim_px": a.rim_px,
             "rim_categories": a.rim_categories,
+            "rim_use": a.rim_use,
             "carve": not a.no_carve,
             "carve_guard_px": a.carve_guard_px,
             "carve_margin_m": a.carve_margin,

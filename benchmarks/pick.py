@@ -224,6 +224,11 @@ def main(argv: list[str] | None = None) -> int:
         "(default: the service's, bottle,hammer; '': none)",
     )
     ap.add_argument(
+        "--rim-use",
+        choices=["all", "condition"],
+        help="the embedded complete service's use of the rim (default: the service's)",
+    )
+    ap.add_argument(
         "--completion-only",
         action="store_true",
         help="only the trials with completion (an A/B of checkpoints: the others do not use them)",
@@ -256,7 +261,10 @@ def main(argv: list[str] | None = None) -> int:
             key: [c.strip() for c in value.split(",") if c.strip()]
             for key in ("cuboid_categories", "rim_categories")
             if (value := getattr(args, key)) is not None
-        } or None
+        }
+        if args.rim_use:
+            complete["rim_use"] = args.rim_use
+        complete = complete or None
         stack = start_stack(
             args.objects,
             checkpoints=Path(args.checkpoints) if args.checkpoints else None,
@@ -313,6 +321,7 @@ def main(argv: list[str] | None = None) -> int:
         "rim_categories": args.rim_categories
         if args.rim_categories is not None
         else "service default (bottle,hammer)",
+        "rim_use": args.rim_use or "service default",
         "completion_only": args.completion_only,
         "categories": categories,
         "more": "off (--no-fallback)"

@@ -185,6 +185,11 @@ class InferenceConfig:
     # edge land off its faces and widen the cuboid); apple, bowl, can about the same (hard
     # clutter: apple 2.24 -> 2.40, can 3.13 -> 3.33)
     rim_categories: tuple[str, ...] = ("bottle", "hammer")
+    # "all": the rim joins the observed points everywhere; "condition": only the canonical
+    # frame and the model's conditioning points (the ranking, refinement and ICP fit the surface
+    # to the observed points alone: a rim point of a round handle, at its nearest pixel's depth,
+    # lies in front of the true silhouette)
+    rim_use: str = "all"
     # precision of the decoder evaluations that rank and mesh (not the refinement's gradients):
     # "float32", "bfloat16", or "auto" = bfloat16 where the CPU multiplies it natively (AMX or
     # AVX512-BF16: the decoder's MLP 2.8x faster here; SDF within 0.02 mm mean near the surface)
@@ -608,12 +613,14 @@ class Completer:
         hyps = obs.num_hypotheses or cfg.hypotheses
         if not 1 <= hyps <= cfg.max_hypotheses:
             raise ValueError(f"num_hypotheses must be in [1, {cfg.max_hypotheses}], got {hyps}")
+        seen = np.asarray(obs.points, dtype=float)
         if self.category in cfg.rim_categories and obs.rim is not None and len(obs.rim):
-            pts = np.concatenate([np.asarray(obs.points, float), np.asarray(obs.rim, float)])
-            obs = replace(obs, points=pts, rim=None)
+            seen = np.concatenate([seen, np.asarray(obs.rim, dtype=float)])
+            if cfg.rim_use == "all":
+                obs = replace(obs, points=seen, rim=None)
         w_t = world_from_table(obs.table)
         t_w = np.linalg.inv(w_t)
-        pts_t = transform(t_w, np.asarray(obs.points, dtype=float))
+        pts_t = transform(t_w, seen)
         cam_t = transform(t_w, np.asarray(obs.camera_to_world, dtype=float)[None, :3, 3])[0]
         t_can = canonical_from_observation(pts_t, cam_t, self.model.cfg.canonical_yaw)
         w_can = w_t @ t_can
@@ -621,7 +628,7 @@ class Completer:
         partial = transform(can_w, np.asarray(obs.points, dtype=float))
         camera = transform(can_w, np.asarray(obs.camera_to_world, dtype=float)[None, :3, 3])[0]
         rng = np.random.default_rng([int(obs.seed) & 0xFFFFFFFF, 7])
-        cond = subsample(partial, self.model.cfg.cond_points, rng)
+        cond = subsample(transform(can_w, seen), self.model.cfg.cond_points, rng)
         item = _Item(obs, hyps, w_can, partial, cond, camera, rng)
         mc = self.model.cfg
         if mc.cond_shadow > 0:

@@ -69,6 +69,11 @@ class CompleteConfig(BaseModel):
         description="categories whose observation takes CompleteItem.rim (the silhouette the "
         "camera dropped, filled from neighbouring depths; []: none)",
     )
+    rim_use: Literal["all", "condition"] = Field(
+        InferenceConfig.rim_use,
+        description="all: the rim joins the observed points; condition: only the canonical frame "
+        "and the model's conditioning points",
+    )
     torch_threads: int | None = Field(None, ge=1, description="torch intra-op threads")
     preload: bool = Field(False, description="load the models before reporting SERVING")
 
@@ -92,6 +97,7 @@ def start(config: CompleteConfig, *, block_until_ready: bool = False) -> Service
             sdf_precision=config.sdf_precision,
             cuboid_categories=tuple(config.cuboid_categories),
             rim_categories=tuple(config.rim_categories),
+            rim_use=config.rim_use,
         ),
     )
     found = registry.categories()
@@ -145,6 +151,7 @@ def parse_config(argv: list[str] | None = None) -> CompleteConfig:
         help="comma-separated categories whose observation takes the item's rim points "
         "(default bottle,hammer; '': none)",
     )
+    parser.add_argument("--rim-use", choices=["all", "condition"], help="how the rim is used")
     parser.add_argument("--threads", type=int, help="torch intra-op threads")
     parser.add_argument("--preload", action="store_true", help="load models before SERVING")
     args = parser.parse_args(argv)
@@ -164,6 +171,7 @@ def parse_config(argv: list[str] | None = None) -> CompleteConfig:
         ("thin_ratio", args.thin_ratio),
         ("sdf_precision", args.sdf_precision),
         ("torch_threads", args.threads),
+        ("rim_use", args.rim_use),
     ):
         if value is not None:
             data[key] = value
