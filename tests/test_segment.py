@@ -16,7 +16,7 @@ from scgrasp.api.v1 import segment_pb2_grpc
 from scgrasp.server import ServerConfig
 from scgrasp.server.runner import channel_options
 from scgrasp.types import Camera, CameraIntrinsics, RGBDFrame
-from services.segment.core import fuse_category
+from services.segment.core import Segmenter, fuse_category
 from services.segment.grounding import Grounder
 from services.segment.server import SegmentConfig, start
 
@@ -159,8 +159,6 @@ def test_unknown_words_never_crash(stub, scenes):
 def test_an_item_that_fails_unexpectedly_fails_only_itself(stub, scenes, monkeypatch):
     """A fault injected into one item (no real frame is known to crash the segmenter): its
     result carries INTERNAL naming it, the other item is segmented."""
-    from services.segment.core import Segmenter
-
     real = Segmenter.segment
 
     def faulty(self, frame, prompts, *args, **kw):
@@ -397,29 +395,29 @@ def test_neck_split_needs_two_wide_blobs_and_seen_empty_notches():
     assert split(hammer) == 0 and split(bottle) == 0 and split(apart) == 0
 
 
-def test_a_proposal_carries_its_masks_dropped_rim_apart_from_its_cloud(scenes):
+def test_an_instance_carries_its_masks_dropped_rim_apart_from_its_cloud(scenes):
     """Normal clutter with depth noise: the camera drops the depth along every silhouette, so an
     instance's mask covers pixels without depth. Those within ``rim_fill_px`` (4) of a pixel
-    with depth come back as ``Proposal.rim``, at their nearest mask pixel's depth: each next to
-    the object's own observed points (within 1 cm), while the cloud and the mask are exactly
-    those without the rim (``rim_fill_px`` 0), so the category features do not change."""
-    from dataclasses import replace
-
+    with depth come back as ``Instance.rim``, at their nearest mask pixel's depth: each next to
+    the object's own observed points (within 1 cm), while the mask, the cloud and the category
+    are exactly those without the rim (``rim_fill_px`` 0)."""
     from scipy.spatial import cKDTree
 
-    from services.segment.backends import GeometricBackend, GeometricParams
-
-    frame = _frame(scenes["B"][1])
-    assert GeometricParams().rim_fill_px == 4
-    with_rim = GeometricBackend().propose(frame)
-    plain = GeometricBackend(replace(GeometricParams(), rim_fill_px=0)).propose(frame)
-    assert len(with_rim) == len(plain) > 0
+    scene, frame_ = scenes["B"]
+    frame = _frame(frame_)
+    prompts = [_prompt(o) for o in scene.objects if o.visible_fraction > 0.2]
+    with_rim = Segmenter().segment(frame, prompts).prompts
+    plain = Segmenter(rim_fill_px=0).segment(frame, prompts).prompts
     gains = []
     for f, p in zip(with_rim, plain, strict=True):
-        assert np.array_equal(f.mask, p.mask) and np.array_equal(f.points, p.points)
-        assert f.category_scores == p.category_scores and len(p.rim) == 0
-        assert f.rim.dtype == np.float32 and f.rim.shape[1:] == (3,)
-        if len(f.rim):
-            assert cKDTree(p.points).query(f.rim)[0].max() < 0.01
-        gains.append(len(f.rim) / len(p.points))
-    assert max(gains) > 0.05, gains
+        assert len(f.instances) == len(p.instances) == 1, f.prompt
+        a, b = f.instances[0], p.instances[0]
+        assert np.array_equal(a.mask, b.mask) and np.array_equal(a.points, b.points)
+        assert a.category == b.category and len(b.rim) == 0
+        assert a.rim.dtype == np.float32 and a.rim.shape[1:] == (3,)
+        if len(a.rim):
+            assert cKDTree(b.points).query(a.rim)[0].max() < 0.01
+        gains.append(len(a.rim) / len(b.points))
+    assert len(gains) >= 3 and max(gains) > 0.05, gains
+    no_cloud = Segmenter().segment(frame, prompts, with_cloud=False).prompts
+    assert all(len(pr.instances[0].rim) == 0 for pr in no_cloud)

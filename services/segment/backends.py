@@ -55,7 +55,7 @@ from skimage.feature import peak_local_max
 from skimage.morphology import convex_hull_image
 from skimage.segmentation import watershed
 
-from scgrasp.geometry import RIM_FILL_PX, mask_rim_points, pixels_of
+from scgrasp.geometry import pixels_of
 from scgrasp.objects.model import CATEGORIES
 from scgrasp.types import Camera, CameraIntrinsics, RGBDFrame
 from services.segment.grounding import linear_to_lab, srgb_to_lab
@@ -73,11 +73,6 @@ class Proposal:
         box: (x0, y0, x1, y1) pixel box, half-open.
         points: (N, 3) float32 world points of the mask's valid depth, outliers removed.
         colors: (N, 3) uint8 colours of ``points``.
-        rim: (M, 3) float32 world points of the mask's pixels without depth within
-            ``GeometricParams.rim_fill_px`` of one with it, each at its nearest such pixel's depth
-            (``scgrasp.geometry.mask_rim_points``: the camera drops the depth along a
-            silhouette, the object's rim), only those within ``outlier_radius`` of ``points``;
-            apart from ``points`` (which the category features read), for the complete service.
         lab: (3,) float Lab robust colour (median over the mask).
         lab_parts: (K, 3) Lab medians of the colour parts (a hammer's handle and head), K >= 1.
         category_scores: {category: probability}, sums to 1.
@@ -98,7 +93,6 @@ class Proposal:
     height: float
     extent: np.ndarray
     text_scores: dict[str, float] = field(default_factory=dict)
-    rim: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
 
 
 class Proposals(list):
@@ -147,8 +141,6 @@ class GeometricParams:
         min_object_area: final regions smaller than this are not proposed.
         fill_iterations: pixel rings of missing or near-table pixels that regions may grow into.
         fill_color: a pixel joins a growing region below this Lab distance to its colour.
-        rim_fill_px: a proposal's mask pixels without depth within this many px of one with
-            a depth are its ``Proposal.rim`` (0: none).
         outlier_radius: cloud points with fewer than ``outlier_neighbors`` within this radius are
             removed.
         outlier_neighbors: see ``outlier_radius``.
@@ -173,7 +165,6 @@ class GeometricParams:
     min_object_area: int = 40
     fill_iterations: int = 4
     fill_color: float = 22.0
-    rim_fill_px: float = RIM_FILL_PX
     outlier_radius: float = 0.01
     outlier_neighbors: int = 4
 
@@ -897,17 +888,6 @@ def make_proposal(
     inl = _radius_outliers(pw, p.outlier_radius, p.outlier_neighbors)
     if inl.sum() >= 5:
         pw, cols = pw[inl], cols[inl]
-    rim = np.zeros((0, 3), np.float32)
-    if p.rim_fill_px > 0 and not good.all():
-        cam = frame.camera
-        rim = mask_rim_points(
-            frame.depth, mask, cam.intrinsics, cam.camera_to_world, p.rim_fill_px
-        ).astype(np.float32)
-        if len(rim):
-            from scipy.spatial import cKDTree
-
-            near = cKDTree(pw).query(rim, distance_upper_bound=p.outlier_radius)[0]
-            rim = rim[np.isfinite(near)]
     mlab = lab[mask]
     med = np.median(mlab, axis=0)
     parts = _lab_parts(mlab)
@@ -929,7 +909,6 @@ def make_proposal(
         features=feats,
         height=hgt,
         extent=np.array([major, minor, hgt]),
-        rim=rim,
     )
 
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from scgrasp.errors import InvalidArgument
+from scgrasp.geometry import RIM_FILL_PX, mask_rim_points
 from scgrasp.objects.model import CATEGORIES
 from scgrasp.types import RGBDFrame
 from services.segment.backends import GeometricBackend, Proposal, SegmentBackend
@@ -46,7 +47,7 @@ class Instance:
         colors: (N, 3) uint8 colours of ``points``.
         shape_category_scores: {category: probability} from the shape classifier alone.
         rim: (M, 3) float32 world points of the mask's rim that the camera dropped, each at a
-            neighbouring pixel's depth (``Proposal.rim``); not part of ``points``.
+            neighbouring pixel's depth (``instance_rim``); not part of ``points``.
     """
 
     mask: np.ndarray
@@ -119,6 +120,26 @@ def validate_prompts(prompts: list[str], field_name: str) -> list[str]:
     return out
 
 
+def instance_rim(
+    frame: RGBDFrame, mask: np.ndarray, points: np.ndarray, fill_px: float, near_m: float = 0.01
+) -> np.ndarray:
+    """(M, 3) float32 world points of the rim the camera dropped from an instance: its ``mask``'s
+    pixels without depth within ``fill_px`` of one with it, each at the nearest such pixel's
+    depth (``scgrasp.geometry.mask_rim_points``), kept only within ``near_m`` of the instance's
+    ``points`` (a rim pixel next to an outlier the cloud dropped goes too). Only for the
+    instances returned."""
+    if fill_px <= 0 or len(points) == 0:
+        return np.zeros((0, 3), np.float32)
+    cam = frame.camera
+    rim = mask_rim_points(frame.depth, mask, cam.intrinsics, cam.camera_to_world, fill_px)
+    if len(rim) == 0:
+        return np.zeros((0, 3), np.float32)
+    from scipy.spatial import cKDTree
+
+    near = cKDTree(points).query(rim, distance_upper_bound=near_m)[0]
+    return rim[np.isfinite(near)].astype(np.float32)
+
+
 class Segmenter:
     """Language-prompted instance segmentation of RGB-D frames.
 
@@ -138,6 +159,8 @@ class Segmenter:
             session 7's, fitted on 1,200, is less sure of half-hidden objects: bench segment's
             absent prompts rejected 0.921 -> 0.911, grounding 0.977 -> 0.990). ``bench
             segment`` reports the rejection.
+        rim_fill_px: each returned instance's ``rim``: its mask's pixels without depth within
+            this many px of one with it (0: none).
     """
 
     def __init__(
@@ -145,10 +168,12 @@ class Segmenter:
         backend: SegmentBackend | None = None,
         grounder: Grounder | None = None,
         min_score: float = 0.05,
+        rim_fill_px: float = RIM_FILL_PX,
     ) -> None:
         self.backend = backend or GeometricBackend()
         self.grounder = grounder or Grounder()
         self.min_score = min_score
+        self.rim_fill_px = rim_fill_px
 
     def warm_up(self) -> None:
         """Load models and run one tiny frame so the first request is not slow."""
@@ -171,14 +196,19 @@ class Segmenter:
         t1 = time.perf_counter()
         proposals = self.backend.propose(frame)
         t2 = time.perf_counter()
-        results = [self._ground(p, proposals, max_instances, with_cloud) for p in parsed]
+        results = [self._ground(frame, p, proposals, max_instances, with_cloud) for p in parsed]
         t3 = time.perf_counter()
         timings = {"parse": t1 - t0, "propose": t2 - t1, "ground": t3 - t2, "total": t3 - t0}
         timings.update({f"propose.{k}": v for k, v in getattr(proposals, "timings", {}).items()})
         return FrameOutcome(results, timings)
 
     def _ground(
-        self, parsed: ParsedPrompt, proposals, max_instances: int, with_cloud: bool
+        self,
+        frame: RGBDFrame,
+        parsed: ParsedPrompt,
+        proposals,
+        max_instances: int,
+        with_cloud: bool,
     ) -> PromptOutcome:
         props: list[Proposal] = list(proposals)
         if not props:
@@ -208,7 +238,9 @@ class Segmenter:
                     pts,
                     cols,
                     {c: float(p.category_scores.get(c, 0.0)) for c in CATEGORIES},
-                    p.rim if with_cloud else np.zeros((0, 3), np.float32),
+                    instance_rim(frame, p.mask, p.points, self.rim_fill_px)
+                    if with_cloud
+                    else np.zeros((0, 3), np.float32),
                 )
             )
         if not out:
