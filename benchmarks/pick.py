@@ -221,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--rim-categories",
         help="the embedded complete service's categories that take the segmented rim points "
-        "(default: the service's, bottle,hammer; '': none)",
+        "(default: the service's, bottle; '': none)",
     )
     ap.add_argument(
         "--rim-use",
@@ -320,7 +320,7 @@ def main(argv: list[str] | None = None) -> int:
         else "service default (box)",
         "rim_categories": args.rim_categories
         if args.rim_categories is not None
-        else "service default (bottle,hammer)",
+        else "service default (bottle)",
         "rim_use": args.rim_use or "service default",
         "completion_only": args.completion_only,
         "categories": categories,

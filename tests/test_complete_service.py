@@ -199,8 +199,8 @@ def test_bad_inputs_are_invalid_argument(random_server, case):
 def test_the_rim_joins_the_observation_of_its_categories_only():
     """``CompleteItem.rim`` (the silhouette the camera dropped, filled from neighbouring depths)
     reaches the ``Observation``, and the completion adds it to the observed points only for the
-    ``InferenceConfig.rim_categories`` (hammer, bottle); a box's or a bowl's is ignored (their
-    rim points hurt them on the bench)."""
+    ``InferenceConfig.rim_categories`` (bottle); a box's, a bowl's or a hammer's is ignored (the
+    rim hurt a box's completion and a hammer's picks on the benches)."""
     from services.complete.inference import Completer, InferenceConfig
     from services.complete.servicer import observation_from_pb
 
@@ -210,7 +210,7 @@ def test_the_rim_joins_the_observation_of_its_categories_only():
     obs = observation_from_pb(item, "items[0]", 8)
     np.testing.assert_array_equal(obs.rim, rim)
     assert observation_from_pb(_item(p, cam), "items[0]", 8).rim is None
-    assert set(InferenceConfig().rim_categories) == {"hammer", "bottle"}
+    assert set(InferenceConfig().rim_categories) == {"bottle"}
     for cat in ("hammer", "bottle", "box", "bowl"):
         cube = data.Cube.for_category(cat)
         torch.manual_seed(0)
@@ -220,6 +220,10 @@ def test_the_rim_joins_the_observation_of_its_categories_only():
         comp = Completer(model, {"category": cat, "stages_done": ["sdf", "vae", "diffusion"]})
         joined = cat in InferenceConfig().rim_categories
         assert len(comp._prepare(obs).partial) == len(p) + (len(rim) if joined else 0), cat
+    # rim_use "condition": the canonical frame and the conditioning points only
+    config = InferenceConfig(rim_categories=(cat,), rim_use="condition")
+    cond_only = Completer(model, comp.metadata, config)
+    assert len(cond_only._prepare(obs).partial) == len(p)
 
 
 def test_request_level_errors_and_still_serving(random_server):

@@ -3,8 +3,8 @@
 For a batch of observations of one category (``Observation``: world-frame points of one object,
 the camera pose, the table plane) ``Completer.complete`` does, per item:
 
-1. **Canonicalise** exactly as the training data (for the ``rim_categories``, hammer and bottle,
-   the observed points first take the item's ``rim``, the silhouette the camera dropped): the
+1. **Canonicalise** exactly as the training data (for the ``rim_categories``, bottle, the
+   observed points first take the item's ``rim``, the silhouette the camera dropped): the
    table frame (z along the plane's normal, z = 0 on the plane), then
    ``data.canonical_from_observation`` (origin at the visible points' footprint centroid, camera
    on the canonical -x axis, or with the checkpoint's ``canonical_yaw`` "principal" x along the
@@ -179,16 +179,18 @@ class InferenceConfig:
     cuboid_categories: tuple[str, ...] = ("box",)
     cuboid: CuboidConfig = field(default_factory=CuboidConfig)
     # categories whose observation takes the item's rim points (``Observation.rim``: the
-    # silhouette's pixels the camera dropped, at a neighbouring depth). Merged into every cloud
-    # on the bench at normal clutter (benchmarks/results/hammer_s35/): hammer 2.43 -> 2.12 mm,
-    # F@5 0.891 -> 0.927; bottle 2.20 -> 1.82 mm; box 2.18 -> 2.54 (its rim pixels across an
-    # edge land off its faces and widen the cuboid); apple, bowl, can about the same (hard
-    # clutter: apple 2.24 -> 2.40, can 3.13 -> 3.33)
-    rim_categories: tuple[str, ...] = ("bottle", "hammer")
+    # silhouette's pixels the camera dropped, at a neighbouring depth; benchmarks/results/rim_s36/).
+    # Bench complete, normal clutter, the same 10 scenes: bottle 2.20 -> 1.93 mm, F@5 0.910 ->
+    # 0.952 (60 scenes: 2.59 -> 2.37, paired 90% [0.10, 0.34]), 30 + 30 completion picks 54 ->
+    # 53; hammer 2.43 -> 2.14 mm, F@5 0.891 -> 0.926 (60: 2.57 -> 2.48), but its picks 52 -> 43
+    # of 60 (a rim point at its nearest pixel's depth lies in front of a round handle's true
+    # silhouette), so hammer does not take it; merged into every cloud (session 35) box 2.18 ->
+    # 2.54 mm (its rim pixels across an edge widen the cuboid), apple, bowl, can no better
+    rim_categories: tuple[str, ...] = ("bottle",)
     # "all": the rim joins the observed points everywhere; "condition": only the canonical
     # frame and the model's conditioning points (the ranking, refinement and ICP fit the surface
-    # to the observed points alone: a rim point of a round handle, at its nearest pixel's depth,
-    # lies in front of the true silhouette)
+    # to the observed points alone): bottle 1.92 mm, hammer 2.27 mm, F@5 0.909 on the 10 scenes,
+    # hammer's picks no better (23 of 30)
     rim_use: str = "all"
     # precision of the decoder evaluations that rank and mesh (not the refinement's gradients):
     # "float32", "bfloat16", or "auto" = bfloat16 where the CPU multiplies it natively (AMX or
@@ -603,6 +605,8 @@ class Completer:
             self.category, self.config.refine_lr
         )
         self.sdf_dtype = sdf_dtype(self.config.sdf_precision)
+        if self.config.rim_use not in ("all", "condition"):
+            raise ValueError(f"rim_use must be all or condition, got {self.config.rim_use!r}")
         c = self.config.band_cap_clamps
         self.band_cap = c * model.cfg.sdf_clamp if c > 0 else math.inf
 

@@ -149,7 +149,7 @@ def parse_config(argv: list[str] | None = None) -> CompleteConfig:
     parser.add_argument(
         "--rim-categories",
         help="comma-separated categories whose observation takes the item's rim points "
-        "(default bottle,hammer; '': none)",
+        "(default bottle; '': none)",
     )
     parser.add_argument("--rim-use", choices=["all", "condition"], help="how the rim is used")
     parser.add_argument("--threads", type=int, help="torch intra-op threads")
