@@ -20,8 +20,17 @@ $P --trials-per-category 10 --name pick_rim10_s36
 $P --trials-per-category 10 --no-fallback --name pick_rim10_nofallback_s36
 $P --trials-per-category 30 --name pick_rim30_s36
 $P --trials-per-category 30 --rim-categories '' --name pick_norim30_s36
+$P --trials-per-category 30 --rim-use condition --name pick_rimcond30_s36
+$P --trials-per-category 30 --seed 1700000 --name pick_rim30_seed17
+$P --trials-per-category 30 --seed 1700000 --rim-categories '' --name pick_norim30_seed17
+# the rim for bottle only (20d53bf): the whole bench again (../complete.*), alone, and bottle's
+# 10 pick trials of pick.json and pick_no_fallback.json again
+python -m benchmarks complete --per-category 10
+P="python -m benchmarks pick --categories bottle --completion-only --out benchmarks/results/rim_s36"
+$P --trials-per-category 10 --name pick_bottle10_s36
+$P --trials-per-category 10 --no-fallback --name pick_bottle10_nofallback_s36
 python -m benchmarks pick --merge benchmarks/results/pick.json \
-    benchmarks/results/rim_s36/pick_rim10_s36.json --name pick --out benchmarks/results
+    benchmarks/results/rim_s36/pick_bottle10_s36.json --name pick --out benchmarks/results
 python -m benchmarks pick --merge benchmarks/results/pick_no_fallback.json \
-    benchmarks/results/rim_s36/pick_rim10_nofallback_s36.json --name pick_no_fallback \
+    benchmarks/results/rim_s36/pick_bottle10_nofallback_s36.json --name pick_no_fallback \
     --out benchmarks/results
