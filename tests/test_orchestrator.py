@@ -53,8 +53,9 @@ def test_plan_with_completion_returns_mesh_and_ranked_grasps(stack):
 
 def test_the_segmented_rim_reaches_the_complete_service(stack, monkeypatch):
     """The segment service's ``Instance.rim`` (the mask's pixels whose depth the camera dropped)
-    travels to the complete service as ``CompleteItem.rim``: the complete service (in this
-    process) receives rim points next to the object's observed ones."""
+    travels to the complete service as ``CompleteItem.rim``: on a capture with the camera's depth
+    noise, the complete service (in this process) receives rim points next to the object's
+    observed ones."""
     from scipy.spatial import cKDTree
 
     from services.complete import servicer
@@ -67,8 +68,9 @@ def test_the_segmented_rim_reaches_the_complete_service(stack, monkeypatch):
         return obs
 
     monkeypatch.setattr(servicer, "observation_from_pb", spy)
-    _, _, orch, frame = stack
-    orch.PlanGrasps(_plan(frame, opb.COMPLETION_ON), timeout=120)
+    _, ex, orch, _ = stack
+    noisy = ex.Capture(epb.CaptureRequest(depth_noise=True), timeout=30).frame
+    orch.PlanGrasps(_plan(noisy, opb.COMPLETION_ON), timeout=120)
     assert len(seen) == 1 and seen[0].rim is not None and len(seen[0].rim) > 20
     assert cKDTree(seen[0].points).query(seen[0].rim)[0].max() < 0.01
 
@@ -167,22 +169,28 @@ def _check_chain(r, no_fallback: bool) -> str:
     return "fallback" if _executed(r.fallback_attempts) else "none"
 
 
-def _scene(seed: int, category: str, clutter=epb.CLUTTER_HARD) -> epb.ResetRequest:
-    return epb.ResetRequest(seed=seed, layout="random", clutter=clutter,
-                            target_category=category, depth_noise=True)  # fmt: skip
+def _scene(seed: int, category: str, clutter=epb.CLUTTER_HARD, layout="random") -> epb.ResetRequest:
+    req = epb.ResetRequest(seed=seed, layout=layout, clutter=clutter, depth_noise=True)
+    if layout == "random":  # the paper's layouts have their own targets
+        req.target_category = category
+    return req
 
 
 #: Scenes whose top grasps often do not plan (bench pick's trials: seed, category, prompt,
-#: clutter, top K asked for): tried in order until one executes a next-ranked grasp and one
-#: falls back to the observed points.
+#: clutter, top K asked for, layout): tried in order until one executes a next-ranked grasp and
+#: one falls back to the observed points. Hammer 1305029 (layout B) fell back and was held in
+#: 11 of the pick runs kept under benchmarks/results/ (its top grasps do not plan); without it
+#: none of the others fell back on session 36's host (apple 1300001 at top 1 executed no grasp),
+#: at that session's code and at the code before it.
 CHAIN_CANDIDATES = [
-    (1300004, "apple", "yellow apple", epb.CLUTTER_HARD, 5),
-    (1300000, "apple", "red apple", epb.CLUTTER_NORMAL, 1),
-    (1300001, "apple", "green apple", epb.CLUTTER_HARD, 1),
-    (1300007, "apple", "red apple", epb.CLUTTER_HARD, 1),
-    (1301007, "bottle", "navy blue bottle", epb.CLUTTER_HARD, 1),
-    (1300001, "apple", "green apple", epb.CLUTTER_HARD, 5),
-    (1402007, "bowl", "beige bowl", epb.CLUTTER_HARD, 5),
+    (1305029, "hammer", "black ball-peen hammer", epb.CLUTTER_NORMAL, 5, "B"),
+    (1300004, "apple", "yellow apple", epb.CLUTTER_HARD, 5, "random"),
+    (1300000, "apple", "red apple", epb.CLUTTER_NORMAL, 1, "random"),
+    (1300001, "apple", "green apple", epb.CLUTTER_HARD, 1, "random"),
+    (1300007, "apple", "red apple", epb.CLUTTER_HARD, 1, "random"),
+    (1301007, "bottle", "navy blue bottle", epb.CLUTTER_HARD, 1, "random"),
+    (1300001, "apple", "green apple", epb.CLUTTER_HARD, 5, "random"),
+    (1402007, "bowl", "beige bowl", epb.CLUTTER_HARD, 5, "random"),
 ]
 
 
@@ -200,8 +208,8 @@ def test_pick_tries_more_grasps_then_the_observed_points_only_when_nothing_moved
     _, ex, orch, _ = stack
     stages, seen = [], set()
     fell_back = None
-    for seed, category, prompt, clutter, top_k in CHAIN_CANDIDATES:
-        reset = _scene(seed, category, clutter)
+    for seed, category, prompt, clutter, top_k, layout in CHAIN_CANDIDATES:
+        reset = _scene(seed, category, clutter, layout)
         ex.Reset(reset, timeout=120)
         options = opb.PlanOptions(seed=seed, top_k=top_k)
         r = orch.Pick(opb.PickRequest(prompt=prompt, options=options), timeout=300)
