@@ -111,7 +111,9 @@ def observed_points(cap, target_sid: int) -> np.ndarray:
 def observed_rim(cap, target_sid: int, fill_px: float = RIM_FILL_PX) -> np.ndarray:
     """(M, 3) world points of the target's rim that the camera dropped (its true mask's pixels
     without depth within ``fill_px`` of one with it, at the nearest such depth), as the segment
-    service sends them (``Instance.rim``; ``scgrasp.geometry.mask_rim_points``); 0: none."""
+    service sends them (``Instance.rim``; ``scgrasp.geometry.mask_rim_points``; the service
+    also drops rim points over 1 cm from its cloud, which the bench's true-mask cloud, with no
+    outliers removed, does not need); 0: none."""
     cam = cap.frame.camera
     mask = cap.instance_mask == target_sid
     return mask_rim_points(
