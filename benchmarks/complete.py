@@ -50,7 +50,7 @@ from benchmarks.common import (
     steal_fraction,
     write_results,
 )
-from scgrasp.geometry import RIM_FILL_PX, mask_rim_points, pool_depth
+from scgrasp.geometry import RIM_FILL_PX, backproject_pixels, mask_rim_points, pool_depth
 from services.complete.data import CUT_VIEW_FRACTION
 
 log = logging.getLogger(__name__)
@@ -97,15 +97,9 @@ def valid_mesh(v: np.ndarray, f: np.ndarray) -> bool:
 
 def observed_points(cap, target_sid: int) -> np.ndarray:
     """(N, 3) world points of the target's valid-depth pixels in the true instance mask."""
-    cam = cap.frame.camera
-    k = cam.intrinsics
-    mask = cap.instance_mask == target_sid
-    sel = mask & np.isfinite(cap.frame.depth) & (cap.frame.depth > 0)
-    v, u = np.nonzero(sel)
-    z = cap.frame.depth[v, u].astype(float)
-    pc = np.stack([(u + 0.5 - k.cx) / k.fx * z, (v + 0.5 - k.cy) / k.fy * z, z], 1)
-    m = cam.camera_to_world
-    return pc @ m[:3, :3].T + m[:3, 3]
+    cam, depth = cap.frame.camera, cap.frame.depth
+    v, u = np.nonzero((cap.instance_mask == target_sid) & np.isfinite(depth) & (depth > 0))
+    return backproject_pixels(depth, cam.intrinsics, cam.camera_to_world, v, u)
 
 
 def observed_rim(cap, target_sid: int, fill_px: float = RIM_FILL_PX) -> np.ndarray:
