@@ -407,7 +407,7 @@ def batch_cost(completer, observations: list, sizes=(1, 4, 16), rounds: int = 4)
 def main(argv: list[str] | None = None) -> int:
     from scgrasp.objects import CATEGORIES
     from services.complete.data import Cube
-    from services.complete.inference import InferenceConfig
+    from services.complete.inference import RIM_USES, InferenceConfig
     from services.complete.registry import DEFAULT_CHECKPOINTS, ModelRegistry
     from services.executor.config import ExecutorConfig
     from services.executor.core import Executor
@@ -449,7 +449,7 @@ def main(argv: list[str] | None = None) -> int:
         help="each item's rim: the target mask's pixels without depth within this many px of one"
         " with it, as the segment service's rim_fill_px (0: none)",
     )
-    ap.add_argument("--rim-use", default=d.rim_use, choices=["all", "condition"])
+    ap.add_argument("--rim-use", default=d.rim_use, choices=RIM_USES)
     ap.add_argument(
         "--rim-categories",
         default=",".join(d.rim_categories),

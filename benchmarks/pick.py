@@ -202,6 +202,8 @@ def grasp_geometry(grasp, target, partial) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from services.complete.inference import RIM_USES
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials-per-category", type=int, default=10)
     ap.add_argument("--categories", default=",".join(CATEGORIES))
@@ -225,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument(
         "--rim-use",
-        choices=["all", "condition"],
+        choices=RIM_USES,
         help="the embedded complete service's use of the rim (default: the service's)",
     )
     ap.add_argument(

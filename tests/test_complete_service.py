@@ -201,7 +201,7 @@ def test_the_rim_joins_the_observation_of_its_categories_only():
     reaches the ``Observation``, and the completion adds it to the observed points only for the
     ``InferenceConfig.rim_categories`` (bottle); a box's, a bowl's or a hammer's is ignored (the
     rim hurt a box's completion and a hammer's picks on the benches)."""
-    from services.complete.inference import Completer, InferenceConfig
+    from services.complete.inference import Completer, InferenceConfig, transform
     from services.complete.servicer import observation_from_pb
 
     p, cam = _sphere_view()
@@ -224,6 +224,51 @@ def test_the_rim_joins_the_observation_of_its_categories_only():
     config = InferenceConfig(rim_categories=(cat,), rim_use="condition")
     cond_only = Completer(model, comp.metadata, config)
     assert len(cond_only._prepare(obs).partial) == len(p)
+    assert cond_only._prepare(obs).rim_rays is None
+    # "rays": the observed points and the frame as without a rim; each rim point becomes
+    # rim_ray_samples samples along its camera ray, through it
+    plain = Completer(model, comp.metadata, InferenceConfig(rim_categories=()))._prepare(obs)
+    for use in ("rays", "condition_rays"):
+        it = Completer(
+            model, comp.metadata, InferenceConfig(rim_categories=(cat,), rim_use=use, rim_rays=32)
+        )._prepare(obs)
+        # the observed points alone, in the frame without the rim ("rays") or with it
+        world = transform(it.world_from_canonical, it.partial)
+        np.testing.assert_allclose(world, transform(plain.world_from_canonical, plain.partial))
+        same_frame = np.allclose(it.world_from_canonical, plain.world_from_canonical)
+        assert same_frame == (use == "rays"), use
+        assert it.rim_rays.shape == (32, InferenceConfig.rim_ray_samples, 3)
+        rays = transform(it.world_from_canonical, it.rim_rays.reshape(-1, 3)).reshape(32, -1, 3)
+        u = rays - cam[:3, 3]
+        u /= np.linalg.norm(u, axis=-1, keepdims=True)
+        np.testing.assert_allclose(u, u[:, :1].repeat(u.shape[1], 1), atol=1e-9)
+        d = np.linalg.norm(rays[:, :, None] - rim[None, None].astype(float), axis=-1).min(-1)
+        assert (d.min(1) < 1e-6).all()  # each ray passes through one of the rim points
+    with pytest.raises(ValueError, match="rim_use"):
+        Completer(model, comp.metadata, InferenceConfig(rim_use="rim"))
+
+
+def test_a_rim_ray_misses_by_its_distance_to_the_surface():
+    """``rim_miss``: relu(min SDF along the ray), 0 for a ray that meets the object however far
+    behind its rim point, else the ray's clearance; the same from NumPy and torch."""
+    from services.complete.inference import rim_miss, rim_ray_samples
+
+    centre, radius = np.array([0.0, 0.0, 1.0]), 0.05
+    camera = np.zeros(3)
+    # rim points 1 cm in front of the ball's near side (the ray enters it behind them), on its
+    # silhouette's tangent ray, and 2 cm beside the ball
+    rims = np.array([[0.0, 0.0, 0.94], [0.0, 0.0, 0.0], [0.07, 0.0, 1.0]])
+    tangent = centre - radius * np.array([0.0, 1.0, 0.0])
+    rims[1] = tangent * 0.99  # just in front of where the tangent ray grazes it
+    samples = rim_ray_samples(rims, camera, np.linspace(-0.01, 0.045, 12))
+    sdf = np.linalg.norm(samples - centre, axis=-1) - radius
+    miss = rim_miss(sdf.reshape(1, -1), 12)[0]
+    assert miss[0] == 0.0
+    assert 0.0 <= miss[1] < 0.002  # grazing: within the samples' spacing
+    ray = rims[2] / np.linalg.norm(rims[2])
+    clearance = np.linalg.norm(np.cross(ray, centre)) - radius
+    assert abs(miss[2] - clearance) < 0.001
+    np.testing.assert_allclose(rim_miss(torch.as_tensor(sdf.reshape(1, -1)), 12)[0], miss)
 
 
 def test_request_level_errors_and_still_serving(random_server):

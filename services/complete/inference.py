@@ -85,6 +85,7 @@ log = logging.getLogger(__name__)
 
 MODE_DIFFUSION = "diffusion"
 MODE_FALLBACK = "encoder_fallback"
+RIM_USES = ("all", "condition", "rays", "condition_rays")
 
 
 @dataclass
@@ -190,8 +191,19 @@ class InferenceConfig:
     # "all": the rim joins the observed points everywhere; "condition": only the canonical
     # frame and the model's conditioning points (the ranking, refinement and ICP fit the surface
     # to the observed points alone): bottle 1.92 mm, hammer 2.27 mm, F@5 0.909 on the 10 scenes,
-    # hammer's picks no better (23 of 30)
+    # hammer's picks no better (23 of 30); "rays": each rim point stands for its camera ray,
+    # which meets the object somewhere from rim_ray_near_m before it to rim_ray_far_m beyond it
+    # (the nearest pixel's depth lies in front of where a round handle's silhouette ray grazes
+    # it): the ranking and the refinement penalise min SDF along the ray > 0, nothing else sees
+    # the rim; "condition_rays": both "condition" and "rays"
     rim_use: str = "all"
+    rim_rays: int = 128  # rays per item for the ranking (the refinement takes every k-th)
+    rim_ray_samples: int = 12
+    rim_ray_near_m: float = 0.01
+    rim_ray_far_m: float = 0.045
+    rim_ray_scale_m: float = 0.003  # score *= exp(-mean miss / scale), as surface_scale_m
+    rim_ray_weight: float = 1.0  # the refinement's weight of the mean miss
+    refine_rim_rays: int = 48
     # precision of the decoder evaluations that rank and mesh (not the refinement's gradients):
     # "float32", "bfloat16", or "auto" = bfloat16 where the CPU multiplies it natively (AMX or
     # AVX512-BF16: the decoder's MLP 2.8x faster here; SDF within 0.02 mm mean near the surface)
@@ -258,6 +270,8 @@ class HypothesisScore:
     # not evaluated (``InferenceConfig.rank_prune``): ``score`` is the upper bound without the
     # seen-empty penalty, and it is below the chosen one's
     score_is_bound: bool = False
+    # mean relu(min SDF) along the rim's camera rays (``rim_use`` rays; 0 without them)
+    rim_miss_m: float = 0.0
 
 
 @dataclass
@@ -316,6 +330,22 @@ def subsample(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarra
     """``n`` rows of ``points`` (without replacement when there are enough)."""
     idx = rng.choice(len(points), size=n, replace=len(points) < n)
     return points[idx]
+
+
+def rim_ray_samples(points: np.ndarray, camera: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """(N, T, 3) samples ``p + d u`` along each point's camera ray ``u`` (unit, camera -> p) at
+    the T ``offsets`` d (metres; negative: in front of ``p``). Same frame as the inputs."""
+    u = points - camera
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    return points[:, None] + offsets[None, :, None] * u[:, None]
+
+
+def rim_miss(sdf: np.ndarray | torch.Tensor, samples: int):
+    """Per ray, how far its ``samples`` consecutive SDF values (the last axis, R * T long) stay
+    outside the surface: relu(min SDF along the ray), (..., R); 0 where the ray meets it."""
+    if isinstance(sdf, torch.Tensor):
+        return F.relu(sdf.unflatten(-1, (-1, samples)).amin(-1))
+    return np.maximum(sdf.reshape(*sdf.shape[:-1], -1, samples).min(-1), 0.0)
 
 
 def free_space_probes(
@@ -577,6 +607,8 @@ class _Item:
     rank_grids: list[torch.Tensor | None] = field(default_factory=list)  # per hypothesis (n,n,n)
     # (cond_shadow, 3) canonical ``data.shadow_points`` for a cond_shadow model; NaN without them
     shadow: np.ndarray | None = None
+    # (R, T, 3) canonical samples along the rim's camera rays (``rim_use`` rays), else None
+    rim_rays: np.ndarray | None = None
 
 
 class Completer:
@@ -605,8 +637,8 @@ class Completer:
             self.category, self.config.refine_lr
         )
         self.sdf_dtype = sdf_dtype(self.config.sdf_precision)
-        if self.config.rim_use not in ("all", "condition"):
-            raise ValueError(f"rim_use must be all or condition, got {self.config.rim_use!r}")
+        if self.config.rim_use not in RIM_USES:
+            raise ValueError(f"rim_use must be one of {RIM_USES}, got {self.config.rim_use!r}")
         c = self.config.band_cap_clamps
         self.band_cap = c * model.cfg.sdf_clamp if c > 0 else math.inf
 
@@ -618,10 +650,15 @@ class Completer:
         if not 1 <= hyps <= cfg.max_hypotheses:
             raise ValueError(f"num_hypotheses must be in [1, {cfg.max_hypotheses}], got {hyps}")
         seen = np.asarray(obs.points, dtype=float)
+        rim = None
         if self.category in cfg.rim_categories and obs.rim is not None and len(obs.rim):
-            seen = np.concatenate([seen, np.asarray(obs.rim, dtype=float)])
+            rim = np.asarray(obs.rim, dtype=float)
+            if cfg.rim_use in ("all", "condition", "condition_rays"):
+                seen = np.concatenate([seen, rim])
             if cfg.rim_use == "all":
                 obs = replace(obs, points=seen, rim=None)
+            if cfg.rim_use not in ("rays", "condition_rays"):
+                rim = None
         w_t = world_from_table(obs.table)
         t_w = np.linalg.inv(w_t)
         pts_t = transform(t_w, seen)
@@ -634,6 +671,15 @@ class Completer:
         rng = np.random.default_rng([int(obs.seed) & 0xFFFFFFFF, 7])
         cond = subsample(transform(can_w, seen), self.model.cfg.cond_points, rng)
         item = _Item(obs, hyps, w_can, partial, cond, camera, rng)
+        if rim is not None:
+            pick = np.random.default_rng([int(obs.seed) & 0xFFFFFFFF, 9])
+            if len(rim) > cfg.rim_rays:
+                rim = rim[pick.choice(len(rim), cfg.rim_rays, replace=False)]
+            item.rim_rays = rim_ray_samples(
+                transform(can_w, rim),
+                camera,
+                np.linspace(-cfg.rim_ray_near_m, cfg.rim_ray_far_m, cfg.rim_ray_samples),
+            )
         mc = self.model.cfg
         if mc.cond_shadow > 0:
             sh = None
@@ -697,6 +743,8 @@ class Completer:
             probes = free_space_probes(p, it.camera, cfg.probe_offsets_m)
             q = np.concatenate([s, probes])
             it.queries, it.n_surface = q, len(s)
+            if it.rim_rays is not None:  # after the queries the refinement takes
+                q = np.concatenate([q, it.rim_rays.reshape(-1, 3)])
             queries.extend([q] * it.hyps)
             n_surf.append(len(s))
         width = max(len(q) for q in queries)
@@ -709,14 +757,24 @@ class Completer:
         sdf = sdf.numpy()
         out, row, todo = [], 0, []
         for it, ns in zip(items, n_surf, strict=True):
-            nq = ns + min(cfg.probe_points, len(it.partial)) * len(cfg.probe_offsets_m)
+            nq = len(it.queries)
+            nr = 0 if it.rim_rays is None else it.rim_rays.shape[0] * it.rim_rays.shape[1]
             scores = []
             for _ in range(it.hyps):
                 s = sdf[row, :nq]
                 err = float(np.abs(s[:ns]).mean())
                 viol = float((s[ns:] < 0).mean())
-                sc = math.exp(-(err / cfg.surface_scale_m + viol / cfg.free_scale))
-                scores.append(HypothesisScore(err, viol, sc))
+                miss = 0.0
+                if nr:
+                    miss = float(rim_miss(sdf[row, nq : nq + nr], cfg.rim_ray_samples).mean())
+                sc = math.exp(
+                    -(
+                        err / cfg.surface_scale_m
+                        + viol / cfg.free_scale
+                        + miss / cfg.rim_ray_scale_m
+                    )
+                )
+                scores.append(HypothesisScore(err, viol, sc, rim_miss_m=miss))
                 row += 1
             out.append(scores)
             it.seen_empty = [np.zeros((0, 3))] * it.hyps
@@ -840,8 +898,25 @@ class Completer:
             q = torch.cat([q, qe], 1)
             on = torch.cat([on, torch.zeros_like(fe)], 1)
             free = torch.cat([free, fe], 1)
+        ray_on = None
+        if any(it.rim_rays is not None for it in items):
+            # every k-th rim ray, at most refine_rim_rays per item, after the other queries
+            t = cfg.rim_ray_samples
+            rays = [
+                np.zeros((0, t, 3))
+                if it.rim_rays is None
+                else it.rim_rays[:: max(1, math.ceil(len(it.rim_rays) / cfg.refine_rim_rays))]
+                for it in items
+            ]
+            nr = max(len(r) for r in rays)
+            qr = torch.zeros(len(items), nr, t, 3)
+            ray_on = torch.zeros(len(items), nr)
+            for i, r in enumerate(rays):
+                qr[i, : len(r)] = torch.as_tensor(r, dtype=torch.float32)
+                ray_on[i, : len(r)] = 1.0
+            q = torch.cat([q, qr.flatten(1, 2)], 1)
         if cfg.refine_space == "planes":
-            return self._refine_planes(q, on, free, *m.vae.decode(z))
+            return self._refine_planes(q, on, free, ray_on, *m.vae.decode(z))
         x0 = ((z - d.latent_mean) / d.latent_std).detach()
         x = x0.clone().requires_grad_(True)
         opt = torch.optim.Adam([x], lr=self.refine_lr)
@@ -850,21 +925,37 @@ class Completer:
                 planes, g = m.vae.decode(x * d.latent_std + d.latent_mean)
                 sdf = m.sdf(planes, g, q)
                 loss = (
-                    (sdf.abs() * on).sum(1) / on.sum(1)
-                    + cfg.refine_free_weight
-                    * (F.relu(-sdf) * free).sum(1)
-                    / free.sum(1).clamp_min(1.0)
+                    self._fit_loss(sdf, on, free, ray_on)
                     + cfg.refine_prior * (x - x0).pow(2).mean(1)
                 ).sum()
                 x.grad = torch.autograd.grad(loss, [x])[0]
                 opt.step()
         return m.vae.decode(x.detach() * d.latent_std + d.latent_mean)
 
+    def _fit_loss(
+        self, sdf: torch.Tensor, on: torch.Tensor, free: torch.Tensor, ray_on: torch.Tensor | None
+    ) -> torch.Tensor:
+        """Per item (K,): mean |SDF| at the observed points (``on``) + ``refine_free_weight`` x
+        mean relu(-SDF) at the free-space probes (``free``) + with rim rays (``ray_on`` (K, R):
+        the queries after the first ``on.shape[1]``, ``rim_ray_samples`` per ray)
+        ``rim_ray_weight`` x their mean miss."""
+        cfg = self.config
+        w = on.shape[1]
+        head = sdf[:, :w]
+        loss = (head.abs() * on).sum(1) / on.sum(1) + cfg.refine_free_weight * (
+            F.relu(-head) * free
+        ).sum(1) / free.sum(1).clamp_min(1.0)
+        if ray_on is not None:
+            miss = rim_miss(sdf[:, w:], cfg.rim_ray_samples)
+            loss = loss + cfg.rim_ray_weight * (miss * ray_on).sum(1) / ray_on.sum(1).clamp_min(1.0)
+        return loss
+
     def _refine_planes(
         self,
         q: torch.Tensor,
         on: torch.Tensor,
         free: torch.Tensor,
+        ray_on: torch.Tensor | None,
         planes0: torch.Tensor,
         g0: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -886,10 +977,7 @@ class Completer:
             for _ in range(cfg.refine_steps):
                 sdf = m.sdf(planes0 + s_p * dp, g0 + s_g * dg, q)
                 loss = (
-                    (sdf.abs() * on).sum(1) / on.sum(1)
-                    + cfg.refine_free_weight
-                    * (F.relu(-sdf) * free).sum(1)
-                    / free.sum(1).clamp_min(1.0)
+                    self._fit_loss(sdf, on, free, ray_on)
                     + cfg.refine_prior * dp.pow(2).flatten(1).mean(1)
                 ) / scale
                 loss = loss.sum()

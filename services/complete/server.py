@@ -21,7 +21,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from scgrasp.api.v1 import complete_pb2_grpc
 from scgrasp.server import ServerConfig, ServiceHandle, run_until_signal, start_server
 from scgrasp.server.config import add_server_arguments, load_yaml, server_config_from_args
-from services.complete.inference import InferenceConfig
+from services.complete.inference import RIM_USES, InferenceConfig
 from services.complete.registry import DEFAULT_CHECKPOINTS, ModelRegistry
 from services.complete.servicer import SERVICE_NAME, CompleteServicer
 
@@ -69,10 +69,11 @@ class CompleteConfig(BaseModel):
         description="categories whose observation takes CompleteItem.rim (the silhouette the "
         "camera dropped, filled from neighbouring depths; []: none)",
     )
-    rim_use: Literal["all", "condition"] = Field(
+    rim_use: Literal[RIM_USES] = Field(
         InferenceConfig.rim_use,
         description="all: the rim joins the observed points; condition: only the canonical frame "
-        "and the model's conditioning points",
+        "and the model's conditioning points; rays: the ranking and refinement ask each rim "
+        "point's camera ray to meet the surface; condition_rays: condition and rays",
     )
     torch_threads: int | None = Field(None, ge=1, description="torch intra-op threads")
     preload: bool = Field(False, description="load the models before reporting SERVING")
@@ -151,7 +152,7 @@ def parse_config(argv: list[str] | None = None) -> CompleteConfig:
         help="comma-separated categories whose observation takes the item's rim points "
         "(default bottle; '': none)",
     )
-    parser.add_argument("--rim-use", choices=["all", "condition"], help="how the rim is used")
+    parser.add_argument("--rim-use", choices=RIM_USES, help="how the rim is used")
     parser.add_argument("--threads", type=int, help="torch intra-op threads")
     parser.add_argument("--preload", action="store_true", help="load models before SERVING")
     args = parser.parse_args(argv)
