@@ -198,9 +198,11 @@ def test_bad_inputs_are_invalid_argument(random_server, case):
 
 def test_the_rim_joins_the_observation_of_its_categories_only():
     """``CompleteItem.rim`` (the silhouette the camera dropped, filled from neighbouring depths)
-    reaches the ``Observation``, and the completion adds it to the observed points only for the
-    ``InferenceConfig.rim_categories`` (bottle); a box's, a bowl's or a hammer's is ignored (the
-    rim hurt a box's completion and a hammer's picks on the benches)."""
+    reaches the ``Observation``. Only the ``InferenceConfig.rim_categories`` (bottle, hammer) use
+    it, by default ("condition_rays") in the canonical frame and the conditioning points and as
+    camera rays, never as observed points; a box's or a bowl's is ignored (the rim hurt a box's
+    completion on the bench). The other uses: "all" (observed points too), "condition",
+    "rays"."""
     from services.complete.inference import Completer, InferenceConfig, transform
     from services.complete.servicer import observation_from_pb
 
@@ -210,7 +212,8 @@ def test_the_rim_joins_the_observation_of_its_categories_only():
     obs = observation_from_pb(item, "items[0]", 8)
     np.testing.assert_array_equal(obs.rim, rim)
     assert observation_from_pb(_item(p, cam), "items[0]", 8).rim is None
-    assert set(InferenceConfig().rim_categories) == {"bottle"}
+    assert set(InferenceConfig().rim_categories) == {"bottle", "hammer"}
+    assert InferenceConfig().rim_use == "condition_rays"
     for cat in ("hammer", "bottle", "box", "bowl"):
         cube = data.Cube.for_category(cat)
         torch.manual_seed(0)
@@ -218,19 +221,25 @@ def test_the_rim_joins_the_observation_of_its_categories_only():
             ModelConfig(category=cat, cube_half=cube.half, cube_center=cube.center)
         )
         comp = Completer(model, {"category": cat, "stages_done": ["sdf", "vae", "diffusion"]})
-        joined = cat in InferenceConfig().rim_categories
-        assert len(comp._prepare(obs).partial) == len(p) + (len(rim) if joined else 0), cat
-    # rim_use "condition": the canonical frame and the conditioning points only
+        it = comp._prepare(obs)
+        assert len(it.partial) == len(p), cat
+        assert (it.rim_rays is not None) == (cat in InferenceConfig().rim_categories), cat
+    meta = comp.metadata
+    plain = Completer(model, meta, InferenceConfig(rim_categories=()))._prepare(obs)
+    # "all": the rim joins the observed points
+    joined = Completer(model, meta, InferenceConfig(rim_categories=(cat,), rim_use="all"))
+    assert len(joined._prepare(obs).partial) == len(p) + len(rim)
+    assert joined._prepare(obs).rim_rays is None
+    # "condition": the canonical frame and the conditioning points only
     config = InferenceConfig(rim_categories=(cat,), rim_use="condition")
-    cond_only = Completer(model, comp.metadata, config)
+    cond_only = Completer(model, meta, config)
     assert len(cond_only._prepare(obs).partial) == len(p)
     assert cond_only._prepare(obs).rim_rays is None
     # "rays": the observed points and the frame as without a rim; each rim point becomes
     # rim_ray_samples samples along its camera ray, through it
-    plain = Completer(model, comp.metadata, InferenceConfig(rim_categories=()))._prepare(obs)
     for use in ("rays", "condition_rays"):
         it = Completer(
-            model, comp.metadata, InferenceConfig(rim_categories=(cat,), rim_use=use, rim_rays=32)
+            model, meta, InferenceConfig(rim_categories=(cat,), rim_use=use, rim_rays=32)
         )._prepare(obs)
         # the observed points alone, in the frame without the rim ("rays") or with it
         world = transform(it.world_from_canonical, it.partial)
@@ -245,7 +254,7 @@ def test_the_rim_joins_the_observation_of_its_categories_only():
         d = np.linalg.norm(rays[:, :, None] - rim[None, None].astype(float), axis=-1).min(-1)
         assert (d.min(1) < 1e-6).all()  # each ray passes through one of the rim points
     with pytest.raises(ValueError, match="rim_use"):
-        Completer(model, comp.metadata, InferenceConfig(rim_use="rim"))
+        Completer(model, meta, InferenceConfig(rim_use="rim"))
 
 
 def test_a_rim_ray_misses_by_its_distance_to_the_surface():
@@ -729,3 +738,49 @@ def test_bench_scene_within_bound(level, category, seed, bound_mm):
     cd = chamfer_fscore(completion_points(r.vertices, r.faces, seed), gt)[0]
     partial = chamfer_fscore(obs, gt)[0]
     assert cd <= bound_mm, f"{category} {level} {seed}: Chamfer {cd:.2f} mm (partial {partial:.2f})"
+
+
+def test_rim_rays_enter_the_ranking_and_the_refinement(monkeypatch):
+    """With ``rim_use`` "rays", each hypothesis' score carries its rays' mean miss
+    (``rim_miss_m``, in the exponent at ``rim_ray_scale_m``): with the ranking's SDF that of the
+    observed ball, 0 for rim points on the ball, their clearance for rim points 2 cm beside it.
+    The refinement's loss adds ``rim_ray_weight`` times the same miss of its rays."""
+    import math
+
+    from services.complete import inference
+    from services.complete.inference import Completer, InferenceConfig, Observation, rim_miss
+
+    p, cam = _sphere_view()
+    centre, radius = np.array([0.5, 0.0, 0.04]), 0.04
+    cube = data.Cube.for_category("hammer")
+    torch.manual_seed(0)
+    model = CompletionModel(
+        ModelConfig(category="hammer", cube_half=cube.half, cube_center=cube.center)
+    )
+    cfg = InferenceConfig(rim_categories=("hammer",), rim_use="rays", resolution=17)
+    comp = Completer(model, {"category": "hammer", "stages_done": ["sdf", "vae", "diffusion"]}, cfg)
+    # beside the ball, across the camera's line of sight: rays that pass it by about 2 cm
+    view = centre - cam[:3, 3]
+    side = np.cross(view, [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    beside = centre + (radius + 0.02) * side + np.random.default_rng(0).normal(0, 1e-3, (50, 3))
+    for rim, lo, hi in ((p[:50], 0.0, 0.0), (beside, 0.015, 0.021)):
+        obs = Observation(p, cam, seed=3, rim=rim)
+        w_can = comp._prepare(obs).world_from_canonical
+
+        def ball(model, planes, g, q, dtype=None, w_can=w_can):
+            world = q.double() @ torch.as_tensor(w_can[:3, :3]).T + torch.as_tensor(w_can[:3, 3])
+            return (world - torch.as_tensor(centre)).norm(dim=-1).float() - radius
+
+        monkeypatch.setattr(inference, "batched_sdf", ball)
+        (res,) = comp.complete([obs])
+        for h in res.hypotheses:
+            assert lo <= h.rim_miss_m <= hi, h.rim_miss_m
+            e = h.surface_error_m / cfg.surface_scale_m + h.free_space_violation / cfg.free_scale
+            assert math.isclose(h.score, math.exp(-(e + h.rim_miss_m / cfg.rim_ray_scale_m)))
+    k, w, t = 2, 5, cfg.rim_ray_samples
+    sdf = torch.rand(k, w + 3 * t) - 0.2
+    on, free = torch.ones(k, w), torch.zeros(k, w)
+    ray_on = torch.ones(k, 3)
+    gain = comp._fit_loss(sdf, on, free, ray_on) - comp._fit_loss(sdf[:, :w], on, free, None)
+    torch.testing.assert_close(gain, cfg.rim_ray_weight * rim_miss(sdf[:, w:], t).mean(1))

@@ -3,9 +3,10 @@
 For a batch of observations of one category (``Observation``: world-frame points of one object,
 the camera pose, the table plane) ``Completer.complete`` does, per item:
 
-1. **Canonicalise** exactly as the training data (for the ``rim_categories``, bottle, the
-   observed points first take the item's ``rim``, the silhouette the camera dropped): the
-   table frame (z along the plane's normal, z = 0 on the plane), then
+1. **Canonicalise** exactly as the training data (for the ``rim_categories``, bottle and
+   hammer, the observed points first take the item's ``rim``, the silhouette the camera
+   dropped, here and in the conditioning points only, by default): the table frame (z along
+   the plane's normal, z = 0 on the plane), then
    ``data.canonical_from_observation`` (origin at the visible points' footprint centroid, camera
    on the canonical -x axis, or with the checkpoint's ``canonical_yaw`` "principal" x along the
    visible points' longest horizontal extent).
@@ -20,12 +21,14 @@ the camera pose, the table plane) ``Completer.complete`` does, per item:
    should lie on the surface (``surface_error_m`` = mean |SDF| at up to ``score_points`` observed
    points) and no surface may lie in the free space between the camera and the observed depth
    (``free_space_violation`` = fraction of probes ``p - d u`` along each camera ray ``u`` at the
-   ``probe_offsets_m`` in front of observed points ``p`` with SDF < 0).
-   ``score = exp(-(surface_error_m / surface_scale_m + free_space_violation / free_scale))``,
-   in (0, 1], higher is better; with the scene depth times ``exp(-seen_empty_fraction /
-   seen_empty_scale)`` (its volume on a ``rank_grid``^3 grid the camera saw empty), evaluated
-   best-first and only while a hypothesis can still win (``rank_prune``: the same choice, about
-   half the grids); the best is chosen.
+   ``probe_offsets_m`` in front of observed points ``p`` with SDF < 0); with the rim (``rim_use``
+   rays), each rim point's camera ray should meet the surface (``rim_miss_m`` = mean relu(min
+   SDF) along the rays, from 1 cm before the point to 4.5 cm beyond it).
+   ``score = exp(-(surface_error_m / surface_scale_m + free_space_violation / free_scale +
+   rim_miss_m / rim_ray_scale_m))``, in (0, 1], higher is better; with the scene depth times
+   ``exp(-seen_empty_fraction / seen_empty_scale)`` (its volume on a ``rank_grid``^3 grid the
+   camera saw empty), evaluated best-first and only while a hypothesis can still win
+   (``rank_prune``: the same choice, about half the grids); the best is chosen.
 4. **Surface**: the chosen hypothesis' SDF on a ``coarse_resolution``^3 grid (33) over the cube,
    refined ``refine``x (65^3) within 1.5 coarse cells of the surface (and within the decoder's
    training clamp, ``band_cap_clamps``); **carved**: inside grid
@@ -134,8 +137,9 @@ class InferenceConfig:
     # test-time refinement of the chosen hypothesis (diffusion mode): Adam on the standardised
     # latent ("latent": every step decodes it through the VAE) or directly on the triplane and
     # global code it decodes to ("planes": the VAE runs once; cheaper per step), loss = mean
-    # |SDF| at the observed points + free_weight * mean relu(-SDF) at the free-space probes +
-    # prior * mean squared change of what is optimised
+    # |SDF| at the observed points + free_weight * mean relu(-SDF) at the free-space probes
+    # (+ rim_ray_weight * the rim rays' mean miss, ``rim_use`` rays) + prior * mean squared
+    # change of what is optimised
     # (benchmarks/results/complete_refine.md: on bottle and hammer at normal clutter, 10 steps in
     # triplane space cut the Chamfer by a fifth to two fifths for ~70 ms CPU)
     refine_steps: int = 10
@@ -180,23 +184,27 @@ class InferenceConfig:
     cuboid_categories: tuple[str, ...] = ("box",)
     cuboid: CuboidConfig = field(default_factory=CuboidConfig)
     # categories whose observation takes the item's rim points (``Observation.rim``: the
-    # silhouette's pixels the camera dropped, at a neighbouring depth; benchmarks/results/rim_s36/).
-    # Bench complete, normal clutter, the same 10 scenes: bottle 2.20 -> 1.93 mm, F@5 0.910 ->
-    # 0.952 (60 scenes: 2.59 -> 2.37, paired 90% [0.10, 0.34]), 30 + 30 completion picks 54 ->
-    # 53; hammer 2.43 -> 2.14 mm, F@5 0.891 -> 0.926 (60: 2.57 -> 2.48), but its picks 52 -> 43
-    # of 60 (a rim point at its nearest pixel's depth lies in front of a round handle's true
-    # silhouette), so hammer does not take it; merged into every cloud (session 35) box 2.18 ->
-    # 2.54 mm (its rim pixels across an edge widen the cuboid), apple, bowl, can no better
-    rim_categories: tuple[str, ...] = ("bottle",)
+    # silhouette's pixels the camera dropped, at a neighbouring depth), and how (``rim_use``):
     # "all": the rim joins the observed points everywhere; "condition": only the canonical
     # frame and the model's conditioning points (the ranking, refinement and ICP fit the surface
-    # to the observed points alone): bottle 1.92 mm, hammer 2.27 mm, F@5 0.909 on the 10 scenes,
-    # hammer's picks no better (23 of 30); "rays": each rim point stands for its camera ray,
-    # which meets the object somewhere from rim_ray_near_m before it to rim_ray_far_m beyond it
+    # to the observed points alone); "rays": each rim point stands for its camera ray, which
+    # meets the object somewhere from rim_ray_near_m before the point to rim_ray_far_m beyond it
     # (the nearest pixel's depth lies in front of where a round handle's silhouette ray grazes
-    # it): the ranking and the refinement penalise min SDF along the ray > 0, nothing else sees
-    # the rim; "condition_rays": both "condition" and "rays"
-    rim_use: str = "all"
+    # it): the ranking and the refinement penalise relu(min SDF along the ray); "condition_rays":
+    # "condition" and "rays". Bench complete, normal clutter, Chamfer mm / F@5, the bench's 10
+    # scenes (benchmarks/results/rim_s36/, rim_s37/):
+    #   hammer: none 2.43 / 0.891, all 2.14 / 0.926, condition 2.27 / 0.909, rays 2.33 / 0.898,
+    #     condition_rays 2.16 / 0.915 (60 scenes: none 2.57 / 0.903, condition_rays 2.43 /
+    #     0.914, paired 90% [0.02, 0.26] mm better); completion picks, 30 + 30 trials: none 52,
+    #     all 43 (a rim point in front of the handle biases the fingers' surface), condition_rays
+    #     50 (7 lost, 5 gained)
+    #   bottle: none 2.20 / 0.910, all 1.93 / 0.952, condition_rays 1.87 / 0.954 (60: none
+    #     2.59 / 0.864, all 2.37 / 0.899, condition_rays 2.37 / 0.899); picks: none 54, all 53,
+    #     condition_rays 56
+    #   with condition_rays: box 2.18 -> 2.44 mm, bowl 2.23 -> 2.30, apple 1.75 -> 1.72, can
+    #     1.57 -> 1.56 (with all, session 35: box 2.54, the cuboid reads the rim points)
+    rim_categories: tuple[str, ...] = ("bottle", "hammer")
+    rim_use: str = "condition_rays"
     rim_rays: int = 128  # rays per item for the ranking (the refinement takes every k-th)
     rim_ray_samples: int = 12
     rim_ray_near_m: float = 0.01
