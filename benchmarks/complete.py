@@ -450,6 +450,11 @@ def main(argv: list[str] | None = None) -> int:
         " with it, as the segment service's rim_fill_px (0: none)",
     )
     ap.add_argument("--rim-use", default=d.rim_use, choices=RIM_USES)
+    ap.add_argument("--rim-rays", type=int, default=d.rim_rays, help="rim rays in the ranking")
+    ap.add_argument("--rim-ray-samples", type=int, default=d.rim_ray_samples)
+    ap.add_argument(
+        "--refine-rim-rays", type=int, default=d.refine_rim_rays, help="rim rays in the refinement"
+    )
     ap.add_argument(
         "--rim-categories",
         default=",".join(d.rim_categories),
@@ -551,6 +556,9 @@ def main(argv: list[str] | None = None) -> int:
             cuboid_categories=tuple(c for c in a.cuboid_categories.split(",") if c),
             rim_categories=tuple(c for c in a.rim_categories.split(",") if c),
             rim_use=a.rim_use,
+            rim_rays=a.rim_rays,
+            rim_ray_samples=a.rim_ray_samples,
+            refine_rim_rays=a.refine_rim_rays,
         ),
     )
     have = set(registry.categories()) & set(cats)
@@ -743,6 +751,9 @@ def main(argv: list[str] | None = None) -> int:
             "rim_px": a.rim_px,
             "rim_categories": a.rim_categories,
             "rim_use": a.rim_use,
+            "rim_rays": a.rim_rays,
+            "rim_ray_samples": a.rim_ray_samples,
+            "refine_rim_rays": a.refine_rim_rays,
             "carve": not a.no_carve,
             "carve_guard_px": a.carve_guard_px,
             "carve_margin_m": a.carve_margin,
