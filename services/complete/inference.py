@@ -252,8 +252,9 @@ class Observation:
             empty space (``geometry.observed_free``). Needs ``intrinsics``.
         intrinsics: the camera's ``CameraIntrinsics`` (full-size image).
         rim: optional (M, 3) world points of the object's rim that the camera dropped, filled
-            from neighbouring depths (the segment service's ``Instance.rim``): joined to
-            ``points`` for the ``InferenceConfig.rim_categories``, ignored for the others.
+            from neighbouring depths (the segment service's ``Instance.rim``): used as
+            ``InferenceConfig.rim_use`` says for the ``InferenceConfig.rim_categories``,
+            ignored for the others.
     """
 
     points: np.ndarray
@@ -348,7 +349,7 @@ def rim_ray_samples(points: np.ndarray, camera: np.ndarray, offsets: np.ndarray)
     return points[:, None] + offsets[None, :, None] * u[:, None]
 
 
-def rim_miss(sdf: np.ndarray | torch.Tensor, samples: int):
+def rim_miss(sdf: np.ndarray | torch.Tensor, samples: int) -> np.ndarray | torch.Tensor:
     """Per ray, how far its ``samples`` consecutive SDF values (the last axis, R * T long) stay
     outside the surface: relu(min SDF along the ray), (..., R); 0 where the ray meets it."""
     if isinstance(sdf, torch.Tensor):
