@@ -47,3 +47,6 @@ python -m benchmarks pick --merge benchmarks/results/pick.json \
 python -m benchmarks pick --merge benchmarks/results/pick_no_fallback.json \
     benchmarks/results/rim_s37/pick_rim10_nofallback_s37.json --name pick_no_fallback \
     --out benchmarks/results
+# then the whole pick bench once, at fec6859 (../pick.*, ../pick_no_fallback.*), side by side
+python -m benchmarks pick --trials-per-category 10
+python -m benchmarks pick --trials-per-category 10 --no-fallback --name pick_no_fallback
