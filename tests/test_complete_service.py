@@ -176,6 +176,8 @@ def _bad_requests():
     nan_rim = _item(p, cam, rim=convert.to_cloud(PointCloud(nan[:10].astype(np.float32))))
     huge_rim = _item(p, cam, rim=convert.to_cloud(PointCloud(p.astype(np.float32))))
     huge_rim.rim.points.shape[:] = [10_000_000, 3]
+    at_camera = np.concatenate([p, cam[None, :3, 3] + 0.001])
+    rim_at_camera = _item(p, cam, rim=convert.to_cloud(PointCloud(at_camera.astype(np.float32))))
     return {
         "31 points": (few, "items[0].partial.points"),
         "NaN": (_item(nan, cam), "items[0].partial.points"),
@@ -184,6 +186,9 @@ def _bad_requests():
         "hypotheses": (_item(p, cam, num_hypotheses=99), "items[0].num_hypotheses"),
         "NaN rim": (nan_rim, "items[0].rim.points"),
         "10M rim points": (huge_rim, "items[0].rim.points"),
+        # no ray direction: NaN probes, which crashed the process in the refinement
+        "a point at the camera": (_item(at_camera, cam), "items[0].partial.points"),
+        "a rim point at the camera": (rim_at_camera, "items[0].rim.points"),
     }
 
 
@@ -784,3 +789,31 @@ def test_rim_rays_enter_the_ranking_and_the_refinement(monkeypatch):
     ray_on = torch.ones(k, 3)
     gain = comp._fit_loss(sdf, on, free, ray_on) - comp._fit_loss(sdf[:, :w], on, free, None)
     torch.testing.assert_close(gain, cfg.rim_ray_weight * rim_miss(sdf[:, w:], t).mean(1))
+
+
+def test_a_point_at_the_camera_gives_finite_queries():
+    """A point at the camera's position has no ray direction. Its free-space probes and rim ray
+    samples stay at the point (a NaN query crashed the whole process in the refinement's
+    grid_sample backward), so the core completes such an observation (the service refuses it
+    before: ``test_bad_inputs_are_invalid_argument``)."""
+    from services.complete.inference import (
+        Completer,
+        InferenceConfig,
+        Observation,
+        free_space_probes,
+        rim_ray_samples,
+    )
+
+    p, cam = _sphere_view()
+    at = np.repeat(cam[None, :3, 3], 300, 0)
+    assert np.isfinite(free_space_probes(at, cam[:3, 3], (0.01, 0.02))).all()
+    assert np.isfinite(rim_ray_samples(at, cam[:3, 3], np.linspace(-0.01, 0.04, 5))).all()
+    cube = data.Cube.for_category("hammer")
+    torch.manual_seed(0)
+    model = CompletionModel(
+        ModelConfig(category="hammer", cube_half=cube.half, cube_center=cube.center)
+    )
+    meta = {"category": "hammer", "stages_done": ["sdf", "vae", "diffusion"]}
+    comp = Completer(model, meta, InferenceConfig(resolution=17))
+    (res,) = comp.complete([Observation(np.concatenate([p, at]), cam, seed=5, rim=at)])
+    assert all(np.isfinite(h.score) for h in res.hypotheses)

@@ -341,11 +341,17 @@ def subsample(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarra
     return points[idx]
 
 
+def unit_rays(points: np.ndarray, camera: np.ndarray) -> np.ndarray:
+    """(N, 3) unit directions camera -> each point; 0 for a point at the camera (no NaN: a NaN
+    query crashes torch's grid_sample backward, the whole process)."""
+    u = points - camera
+    return u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
+
+
 def rim_ray_samples(points: np.ndarray, camera: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     """(N, T, 3) samples ``p + d u`` along each point's camera ray ``u`` (unit, camera -> p) at
     the T ``offsets`` d (metres; negative: in front of ``p``). Same frame as the inputs."""
-    u = points - camera
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    u = unit_rays(points, camera)
     return points[:, None] + offsets[None, :, None] * u[:, None]
 
 
@@ -362,8 +368,7 @@ def free_space_probes(
 ) -> np.ndarray:
     """(N * len(offsets), 3) probes ``p - d u``: ``d`` metres in front of each point ``p`` on the
     camera ray ``u`` (unit, camera -> p). Same frame as the inputs."""
-    u = points - camera
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    u = unit_rays(points, camera)
     return np.concatenate([points - d * u for d in offsets])
 
 

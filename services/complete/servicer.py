@@ -32,9 +32,23 @@ MAX_ITEMS = 32
 #: Fewest / most observed points per item.
 MIN_POINTS = 32
 MAX_POINTS = 200_000
+#: Observed and rim points nearer the camera than this are refused: no depth camera sees them,
+#: and a point at the camera has no ray direction (its free-space probes would be NaN, and a NaN
+#: query crashes torch's grid_sample backward in the refinement: the whole process).
+MIN_RANGE_M = 0.01
 #: Final marching-cubes resolution bounds (0 = the server's default).
 MIN_RESOLUTION, MAX_RESOLUTION = 17, 257
 _INTERNAL = grpc.StatusCode.INTERNAL.value[0]
+
+
+def _check_range(points: np.ndarray, camera_to_world: np.ndarray, field: str) -> None:
+    near = np.linalg.norm(points - camera_to_world[:3, 3], axis=1) < MIN_RANGE_M
+    if near.any():
+        raise InvalidArgument(
+            field,
+            f"{int(near.sum())} points (the first: #{int(np.argmax(near))}) lie within "
+            f"{MIN_RANGE_M} m of the camera's position",
+        )
 
 
 def observation_from_pb(item: pb.CompleteItem, field: str, max_hypotheses: int) -> Observation:
@@ -54,6 +68,7 @@ def observation_from_pb(item: pb.CompleteItem, field: str, max_hypotheses: int) 
     if not item.HasField("camera"):
         raise InvalidArgument(f"{field}.camera", "required (the canonical frame and free space)")
     camera = convert.from_camera(item.camera, f"{field}.camera")
+    _check_range(cloud.points, camera.camera_to_world, f"{field}.partial.points")
     table = convert.from_plane(item.table, f"{field}.table") if item.HasField("table") else Plane()
     h = item.num_hypotheses
     if not 0 <= h <= max_hypotheses:
@@ -82,6 +97,7 @@ def observation_from_pb(item: pb.CompleteItem, field: str, max_hypotheses: int) 
         r = convert.from_cloud(item.rim, f"{field}.rim", min_points=0, max_points=MAX_POINTS)
         if r.frame not in ("", "world"):
             raise InvalidArgument(f"{field}.rim.frame", f"must be 'world', got {r.frame!r}")
+        _check_range(r.points, camera.camera_to_world, f"{field}.rim.points")
         rim = r.points
     return Observation(
         cloud.points,
