@@ -202,7 +202,9 @@ def grasp_geometry(grasp, target, partial) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from services.complete.inference import RIM_USES
+    from services.complete.inference import RIM_USES, InferenceConfig
+
+    rim_default = ", ".join(InferenceConfig.rim_categories)
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials-per-category", type=int, default=10)
@@ -223,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--rim-categories",
         help="the embedded complete service's categories that take the segmented rim points "
-        "(default: the service's, bottle; '': none)",
+        f"(default: the service's, {rim_default}; '': none)",
     )
     ap.add_argument(
         "--rim-use",
@@ -322,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
         else "service default (box)",
         "rim_categories": args.rim_categories
         if args.rim_categories is not None
-        else "service default (bottle)",
+        else f"service default ({rim_default})",
         "rim_use": args.rim_use or "service default",
         "completion_only": args.completion_only,
         "categories": categories,

@@ -150,7 +150,7 @@ def parse_config(argv: list[str] | None = None) -> CompleteConfig:
     parser.add_argument(
         "--rim-categories",
         help="comma-separated categories whose observation takes the item's rim points "
-        "(default bottle; '': none)",
+        f"(default {','.join(InferenceConfig.rim_categories)}; '': none)",
     )
     parser.add_argument("--rim-use", choices=RIM_USES, help="how the rim is used")
     parser.add_argument("--threads", type=int, help="torch intra-op threads")
